@@ -1,0 +1,47 @@
+"""Exceptions of edgs-jax. Every message names the problem and what was valid."""
+
+from __future__ import annotations
+
+
+class EdgsError(Exception):
+    """Base class of every error edgs-jax raises on purpose."""
+
+
+class InputError(EdgsError, ValueError):
+    """An argument is malformed: wrong shape, NaN, empty mask, out of range."""
+
+
+class ModelError(EdgsError):
+    """A robot or object model file is missing or inconsistent."""
+
+
+class UnreachableError(EdgsError):
+    """The arm cannot reach a pose (no inverse-kinematics solution in limits)."""
+
+
+class NoGraspError(EdgsError):
+    """No candidate passed the force-closure filter; carries the best epsilon seen."""
+
+    def __init__(self, message: str, best_epsilon: float | None = None):
+        super().__init__(message)
+        self.best_epsilon = best_epsilon
+
+
+class NoSpeechError(EdgsError):
+    """The audio holds no speech above the adaptive energy threshold."""
+
+
+class RecognitionError(EdgsError):
+    """Speech was captured but not recognised with enough confidence."""
+
+
+class ClarificationNeeded(EdgsError):
+    """The request matches several objects or none; carries the question to ask."""
+
+    def __init__(self, question: str):
+        super().__init__(question)
+        self.question = question
+
+
+class DriverError(EdgsError):
+    """A hardware driver refused a command or lost its connection."""
