@@ -1,0 +1,1 @@
+"""Perception: RGB-D observations, point clouds, table plane, instance segmentation."""
