@@ -3,15 +3,25 @@
 Public names are re-exported here; everything else is private.
 """
 
-import edgs_kernels as kernels
-from edgs_jax import errors
-from edgs_jax._cache import enable_compilation_cache
+import os
+
+# XLA:CPU logs a spurious "machine type doesn't match" error line for every
+# executable loaded from the persistent compilation cache (its tuning flags
+# +prefer-no-gather/-scatter are not host features). The variable must be set
+# before jaxlib loads; a user's own setting wins.
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
+import edgs_kernels as kernels  # noqa: E402
+from edgs_jax import errors  # noqa: E402
+from edgs_jax import robots  # noqa: E402
+from edgs_jax._cache import enable_compilation_cache  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
     "kernels",
     "errors",
+    "robots",
     "enable_compilation_cache",
     "__version__",
 ]

@@ -30,7 +30,7 @@ def quat_mul(q1: jnp.ndarray, q2: jnp.ndarray) -> jnp.ndarray:
 
 def quat_conj(q: jnp.ndarray) -> jnp.ndarray:
     """Conjugate (the inverse of a unit quaternion); q: (..., 4)."""
-    return q * jnp.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
+    return jnp.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
 
 
 def quat_normalize(q: jnp.ndarray) -> jnp.ndarray:

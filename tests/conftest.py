@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")  # see edgs_jax/__init__.py
 
 import jax  # noqa: E402
 

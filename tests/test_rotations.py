@@ -47,6 +47,9 @@ def test_broadcasts_over_batch_shapes(shape):
     assert K.rotvec_to_quat(r).shape == shape + (4,)
     assert K.rotvec_to_mat(r).shape == shape + (3, 3)
     assert K.mat_to_rotvec(K.rotvec_to_mat(r)).shape == shape + (3,)
+    q = K.rotvec_to_quat(r)
+    assert K.quat_mul(q, K.quat_conj(q)).shape == shape + (4,)
+    assert K.pose_to_mat(r, q).shape == shape + (4, 4)
 
 
 def test_small_angle_gradients_are_finite():
