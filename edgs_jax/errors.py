@@ -45,3 +45,28 @@ class ClarificationNeeded(EdgsError):
 
 class DriverError(EdgsError):
     """A hardware driver refused a command or lost its connection."""
+
+
+class HandFaultError(DriverError):
+    """The hand reports a fault on some actuators; carries the state that was read.
+
+    ``faults`` maps actuator name to (status code, error bits).
+    """
+
+    def __init__(self, message: str, state=None, faults: dict | None = None):
+        super().__init__(message)
+        self.state = state
+        self.faults = dict(faults or {})
+
+
+class SafetyEnvelopeError(InputError):
+    """An arm trajectory leaves the safety envelope; nothing was sent.
+
+    ``waypoint`` is the first offending waypoint index, ``limit`` the name of
+    the limit it breaks.
+    """
+
+    def __init__(self, message: str, waypoint: int | None = None, limit: str | None = None):
+        super().__init__(message)
+        self.waypoint = waypoint
+        self.limit = limit
