@@ -29,6 +29,20 @@ from edgs_kernels.rotations import (
     rotvec_to_quat,
     transform_points,
 )
+from edgs_kernels.arm_collision import ArmCapsules, arm_clearance, ur5_capsules
+from edgs_kernels.stomp import (
+    StompConfig,
+    StompCosts,
+    StompResult,
+    StompScene,
+    StompWeights,
+    motion_cost,
+    stomp_plan,
+    stomp_plan_goals,
+    straight_line,
+    trajectory_costs,
+)
+from edgs_kernels.ur5 import UR5_DH, UR5_Q_LOWER, UR5_Q_UPPER, UR5E_DH, URDH, ur5_fk, ur5_fk_frames, ur5_ik, ur5_ik_nearest
 
 __all__ = [
     "rotations",
@@ -45,4 +59,26 @@ __all__ = [
     "rotvec_to_mat",
     "rotvec_to_quat",
     "transform_points",
+    "URDH",
+    "UR5_DH",
+    "UR5E_DH",
+    "UR5_Q_LOWER",
+    "UR5_Q_UPPER",
+    "ur5_fk",
+    "ur5_fk_frames",
+    "ur5_ik",
+    "ur5_ik_nearest",
+    "ArmCapsules",
+    "ur5_capsules",
+    "arm_clearance",
+    "StompConfig",
+    "StompWeights",
+    "StompScene",
+    "StompCosts",
+    "StompResult",
+    "stomp_plan",
+    "stomp_plan_goals",
+    "trajectory_costs",
+    "straight_line",
+    "motion_cost",
 ]
