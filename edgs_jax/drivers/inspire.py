@@ -26,7 +26,9 @@ Quirks of the hardware, and what this client does about them:
    (default) a receive hook rewrites a reply id that is exactly one off the
    request's back to the request's id before pymodbus checks it; replies
    further off are left alone (and time out). ``transaction_id_fixes``
-   counts the rewrites.
+   counts the rewrites. The price: a late reply to the previous request
+   (after a timeout) would be taken for the current one; the sources do not
+   say which way the echo is off, so both directions are accepted.
 2. Every write is answered with a 12-byte acknowledgement that must be read
    or the hand stops answering: this client always waits for the reply of a
    write (the standard FC 0x10 response is those 12 bytes), never
