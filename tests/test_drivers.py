@@ -503,11 +503,13 @@ def test_fk_matches_urdf_chain_and_known_pose():
     np.testing.assert_allclose(ur5_fk_frames(np.zeros(6))[6, :3, 3], [-0.81725, -0.19145, 0.089159 - 0.09465], atol=FK_TOLERANCE)
 
 
-def test_fk_agrees_with_kernels_if_present():
-    ur5_kernels = pytest.importorskip("edgs_kernels.ur5")
+def test_fk_agrees_with_the_kernel():
+    """The driver's NumPy FK (float64, no XLA in the safety path) equals the JAX kernel's."""
+    from edgs_kernels.ur5 import ur5_fk_frames as kernel_fk_frames
+
     q = np.random.default_rng(3).uniform(-math.pi, math.pi, size=(4, 6))
     for qk in q:
-        np.testing.assert_allclose(ur5_fk_frames(qk)[6], np.asarray(ur5_kernels.ur5_fk(qk)), atol=1e-9)
+        np.testing.assert_allclose(ur5_fk_frames(qk), np.asarray(kernel_fk_frames(qk)), atol=FK_TOLERANCE)
 
 
 def test_envelope_accepts_a_smooth_move():

@@ -17,9 +17,11 @@ raises ``SafetyEnvelopeError`` (an ``InputError``) naming the waypoint and
 the limit; nothing is sent. Points are checked at the waypoints; between
 two waypoints a point moves at most ``max_tool_velocity * dt``.
 
-Forward kinematics: standard DH of the CB3 UR5 in NumPy (``ur5_fk_frames``).
-The kernels package has a JAX UR5 FK; this driver keeps its own NumPy copy so
-it runs without JAX tracing and without that module.
+Forward kinematics: standard DH of the CB3 UR5 in NumPy (``ur5_fk_frames``),
+the same model as the kernel ``edgs_kernels.ur5.ur5_fk_frames`` (a test holds
+them equal). The safety check keeps its own float64 NumPy copy: no XLA
+compile in the command path (about 2 s cold, 0.1 s warm eagerly for 250
+waypoints, against under 1 ms here) and float64 whatever JAX's x64 setting.
 """
 
 from __future__ import annotations
