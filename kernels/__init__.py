@@ -43,6 +43,9 @@ from edgs_kernels.stomp import (
     trajectory_costs,
 )
 from edgs_kernels.ur5 import UR5_DH, UR5_Q_LOWER, UR5_Q_UPPER, UR5E_DH, URDH, ur5_fk, ur5_fk_frames, ur5_ik, ur5_ik_nearest
+# ``sdf`` is the query function (the issue's ``kernels.sdf(field, points)``); import the
+# module's other names with ``from edgs_kernels.sdf import ...``.
+from edgs_kernels.sdf import SDFField, point_triangle_distance_sq, sdf, sdf_and_normal, sdf_normal
 
 __all__ = [
     "rotations",
@@ -68,6 +71,11 @@ __all__ = [
     "ur5_fk_frames",
     "ur5_ik",
     "ur5_ik_nearest",
+    "SDFField",
+    "sdf",
+    "sdf_normal",
+    "sdf_and_normal",
+    "point_triangle_distance_sq",
     "ArmCapsules",
     "ur5_capsules",
     "arm_clearance",
