@@ -172,13 +172,6 @@ def _waypoint_terms(q, scene: StompScene, capsules: ArmCapsules, weights: StompW
     return jnp.stack([weights.collision * coll, weights.joint_limits * jnp.sum(over), weights.pose * pose]), clearance
 
 
-def _min_clearance(q, scene: StompScene, capsules: ArmCapsules, dh):
-    """() minimum clearance (m) of the arm at q (6,) to the table and the cloud."""
-    frames = frames_to_world(scene.T_world_base, ur5_fk_frames(q, dh))
-    c_table, c_points = clearance_from_frames(frames, scene.points, scene.points_valid, capsules)
-    return jnp.minimum(jnp.min(c_table), jnp.min(c_points))
-
-
 def _trajectory_terms(trajs, scene, capsules, weights, T_goal, ramp, lo, hi, dh):
     """Per-waypoint weighted terms (B, T, 4) = (smoothness, collision, joint limits,
     pose) and clearance (B, T) of trajectories (B, T, 6), one flat vmap over B * T."""
@@ -190,10 +183,10 @@ def _trajectory_terms(trajs, scene, capsules, weights, T_goal, ramp, lo, hi, dh)
     return jnp.concatenate([smooth[..., None], terms], axis=-1), clear.reshape(B, T)
 
 
-def _midpoint_clearance(traj, scene, capsules, dh):
-    """() minimum clearance (m) at the midpoints between waypoints of traj (T, 6)."""
+def _midpoints(traj: jnp.ndarray) -> jnp.ndarray:
+    """(T, 6) midpoints between the waypoints of traj (T, 6), the last one repeated."""
     mid = 0.5 * (traj[1:] + traj[:-1])
-    return jnp.min(jax.vmap(_min_clearance, in_axes=(0, None, None, None))(mid, scene, capsules, dh))
+    return jnp.concatenate([mid, mid[-1:]], axis=0)
 
 
 def _costs(term_sums: jnp.ndarray, min_clearance: jnp.ndarray) -> StompCosts:
@@ -232,9 +225,9 @@ def trajectory_costs(
     lo, hi = _limits(dtype, q_lower, q_upper)
     ramp = jnp.asarray(_approach_ramp(trajectory.shape[0], approach_steps), dtype)
     T_goal = ur5_fk(trajectory[-1], dh)
-    terms, clear = _trajectory_terms(trajectory[None], scene, capsules, weights, T_goal, ramp, lo, hi, dh)
-    clearance = jnp.minimum(jnp.min(clear), _midpoint_clearance(trajectory, scene, capsules, dh))
-    return _costs(jnp.sum(terms[0], axis=0), clearance)
+    both = jnp.stack([trajectory, _midpoints(trajectory)])
+    terms, clear = _trajectory_terms(both, scene, capsules, weights, T_goal, ramp, lo, hi, dh)
+    return _costs(jnp.sum(terms[0], axis=0), jnp.min(clear))
 
 
 def _exp_weights(S: jnp.ndarray, sensitivity) -> jnp.ndarray:
@@ -280,28 +273,31 @@ def stomp_plan(
         shape = theta.shape[:-2] + (1, 6)
         return jnp.concatenate([jnp.broadcast_to(q_start, shape), theta, jnp.broadcast_to(q_goal, shape)], axis=-2)
 
-    def step(carry, it):
-        theta, best, key = carry  # best = (theta (N, 6), cost (), term sums (4,), clearance ())
-        key, sub = jax.random.split(key)
-        z = jax.random.normal(sub, (K, N, 6), dtype)
-        scale = sigma * jnp.asarray(config.noise_decay, dtype) ** it.astype(dtype)
+    def step(carry, xs):
+        theta, best = carry  # best = (theta (N, 6), cost (), term sums (4,), clearance ())
+        z, scale = xs  # (K, N, 6) standard normal, (6,) noise scale of this iteration
         noise = jnp.einsum("ij,kjd->kid", L, z) * scale[None, None]
         noisy = jnp.clip(theta[None] + noise, lo[None, None], hi[None, None])  # (K, N, 6)
         eps = noisy - theta[None]
-        trajs = full(jnp.concatenate([noisy, theta[None]], axis=0))  # (K + 1, T, 6), last: noise-free
+        current = full(theta)
+        # K noisy rollouts, the noise-free trajectory, and its midpoints (only their clearance is used).
+        trajs = jnp.concatenate([full(noisy), current[None], _midpoints(current)[None]], axis=0)
         terms, clear = _trajectory_terms(trajs, scene, capsules, weights, T_goal, ramp, lo, hi, dh)
-        S = jnp.sum(terms, axis=-1)  # (K + 1, T)
+        S = jnp.sum(terms, axis=-1)  # (K + 2, T)
         P = _exp_weights(S[:K, 1:-1], config.sensitivity)  # (K, N)
         update = M @ jnp.einsum("kn,knd->nd", P, eps)
-        now = (theta, jnp.sum(S[K]), jnp.sum(terms[K], axis=0), jnp.min(clear[K]))
+        now = (theta, jnp.sum(S[K]), jnp.sum(terms[K], axis=0), jnp.min(clear[K:]))
         best = jax.tree.map(lambda a, b: jnp.where(now[1] < best[1], a, b), now, best)
-        return (jnp.clip(theta + update, lo[None], hi[None]), best, key), now[1]
+        return (jnp.clip(theta + update, lo[None], hi[None]), best), now[1]
 
+    # One flat draw for all iterations: XLA compiles a 1-D threefry draw ~10x faster than a 4-D one.
+    z_all = jax.random.normal(key, (n_iter * K * N * 6,), dtype).reshape(n_iter, K, N, 6)
+    scales = sigma[None] * (jnp.asarray(config.noise_decay, dtype) ** jnp.arange(n_iter, dtype=dtype))[:, None]
     theta0 = straight_line(q_start, q_goal, T)[1:-1]
     best0 = (theta0, jnp.asarray(jnp.inf, dtype), jnp.zeros(4, dtype), jnp.asarray(0.0, dtype))
-    (_, best, _), history = jax.lax.scan(step, (theta0, best0, key), jnp.arange(n_iter))
+    (_, best), history = jax.lax.scan(step, (theta0, best0), (z_all, scales))
     traj = full(best[0])
-    costs = _costs(best[2], jnp.minimum(best[3], _midpoint_clearance(traj, scene, capsules, dh)))
+    costs = _costs(best[2], best[3])
     return StompResult(traj, costs, costs.min_clearance > 0.0, motion_cost(traj), history)
 
 

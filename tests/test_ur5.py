@@ -22,11 +22,27 @@ ROUND_TRIP_TOL_F32 = 2e-4  # float32
 RECOVER_TOL = 1e-8  # the generating configuration is among the solutions (rad)
 FD_TOL = 1e-7  # jacfwd against central differences (step 1e-6)
 N_POSES = 400
+N_NEAREST = 64
 
+ZERO = jnp.zeros(6)
+LOWER, UPPER = jnp.asarray(U.UR5_Q_LOWER), jnp.asarray(U.UR5_Q_UPPER)
+_IK_TRACES = []
+
+
+def _ik_batch(T, q_ref, q_lower, q_upper):
+    _IK_TRACES.append(T.dtype)
+    return jax.vmap(K.ur5_ik, in_axes=(0, None, None, None))(T, q_ref, q_lower, q_upper)
+
+
+# One jitted function per kernel, shared by all tests (arrays, never None, so one trace per dtype).
 fk_batch = jax.jit(jax.vmap(K.ur5_fk))
-ik_batch = jax.jit(jax.vmap(K.ur5_ik, in_axes=(0, None, None, None)))
+ik_batch = jax.jit(_ik_batch)
 fk_solutions = jax.jit(jax.vmap(jax.vmap(K.ur5_fk)))
 nearest_batch = jax.jit(jax.vmap(K.ur5_ik_nearest))
+ik_jacobian = jax.jit(jax.jacfwd(lambda T: K.ur5_ik(T)[0]))
+fk_one = jax.jit(K.ur5_fk)
+fk_jacobian = jax.jit(jax.jacfwd(K.ur5_fk))
+frames_batch = jax.jit(jax.vmap(K.ur5_fk_frames))
 
 
 def _dh_reference(q: np.ndarray) -> np.ndarray:
@@ -55,6 +71,12 @@ def _dh_reference(q: np.ndarray) -> np.ndarray:
     return out
 
 
+def _ik_one(T, q_ref=ZERO):
+    """ur5_ik of one pose through the shared batched function (one compile)."""
+    sols, valid = ik_batch(jnp.broadcast_to(jnp.asarray(T), (N_POSES, 4, 4)), jnp.asarray(q_ref, jnp.float64), LOWER, UPPER)
+    return np.asarray(sols[0]), np.asarray(valid[0])
+
+
 def _random_q(n, seed, span=math.pi):
     return np.random.default_rng(seed).uniform(-span, span, size=(n, 6))
 
@@ -67,7 +89,7 @@ def _angle_diff(a, b):
 def round_trip():
     q = _random_q(N_POSES, seed=0)
     T = fk_batch(jnp.asarray(q))
-    sols, valid = ik_batch(T, None, None, None)
+    sols, valid = ik_batch(T, ZERO, LOWER, UPPER)
     return q, np.asarray(T), np.asarray(sols), np.asarray(valid), np.asarray(fk_solutions(sols))
 
 
@@ -75,7 +97,7 @@ def test_fk_matches_numpy_dh_product():
     q = _random_q(64, seed=1, span=2 * math.pi)
     ref = np.stack([_dh_reference(x) for x in q])
     np.testing.assert_allclose(np.asarray(fk_batch(jnp.asarray(q))), ref, atol=FK_TOL)
-    np.testing.assert_allclose(np.asarray(K.ur5_fk(jnp.zeros(6)))[:3, 3], [-0.81725, -0.19145, -0.005491], atol=FK_TOL)
+    np.testing.assert_allclose(np.asarray(fk_one(jnp.zeros(6)))[:3, 3], [-0.81725, -0.19145, -0.005491], atol=FK_TOL)
 
 
 def test_fk_matches_mujoco_flange_site_and_body_origins():
@@ -85,7 +107,7 @@ def test_fk_matches_mujoco_flange_site_and_body_origins():
     bodies = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")]
     q = _random_q(32, seed=2, span=2 * math.pi)
     q[:, 2] = np.clip(q[:, 2], -math.pi, math.pi)
-    frames = np.asarray(jax.vmap(K.ur5_fk_frames)(jnp.asarray(q)))
+    frames = np.asarray(frames_batch(jnp.asarray(q)))
     T = np.asarray(fk_batch(jnp.asarray(q)))
     for i in range(len(q)):
         d.qpos[:6] = q[i]
@@ -97,11 +119,12 @@ def test_fk_matches_mujoco_flange_site_and_body_origins():
 
 
 def test_fk_follows_float32_and_jacfwd_matches_finite_differences():
-    q = jnp.asarray(_random_q(1, seed=3)[0])
-    assert K.ur5_fk(q.astype(jnp.float32)).dtype == jnp.float32
-    jac = np.asarray(jax.jacfwd(K.ur5_fk)(q))  # (4, 4, 6)
+    q = _random_q(1, seed=3)[0]
+    assert fk_batch(jnp.asarray(q[None], jnp.float32)).dtype == jnp.float32
+    jac = np.asarray(fk_jacobian(jnp.asarray(q)))  # (4, 4, 6)
     h = 1e-6
-    fd = np.stack([(np.asarray(K.ur5_fk(q + h * np.eye(6)[j])) - np.asarray(K.ur5_fk(q - h * np.eye(6)[j]))) / (2 * h) for j in range(6)], axis=-1)
+    plus, minus = (np.asarray(fk_batch(jnp.asarray(q + sgn * h * np.eye(6)))) for sgn in (1.0, -1.0))  # (6, 4, 4)
+    fd = np.moveaxis((plus - minus) / (2 * h), 0, -1)
     np.testing.assert_allclose(jac, fd, atol=FD_TOL)
 
 
@@ -132,7 +155,7 @@ def test_ik_with_tight_limits_keeps_exactly_the_solutions_inside(round_trip):
     q, T, sols, valid, _ = round_trip
     lo = np.array([-1.0, -math.pi, -2.5, -math.pi, -2.0, -1.5])
     hi = -lo
-    tight, tight_valid = map(np.asarray, ik_batch(jnp.asarray(T), None, jnp.asarray(lo), jnp.asarray(hi)))
+    tight, tight_valid = map(np.asarray, ik_batch(jnp.asarray(T), ZERO, jnp.asarray(lo), jnp.asarray(hi)))
     # Independent count: a full-range solution stays iff each angle has a 2 pi equivalent in [lo, hi].
     has_equiv = np.zeros(sols.shape, bool)
     for k in (-1, 0, 1):
@@ -146,10 +169,10 @@ def test_ik_with_tight_limits_keeps_exactly_the_solutions_inside(round_trip):
 
 
 def test_ik_wraps_to_the_reference():
-    q = _random_q(32, seed=4)
+    q = _random_q(N_POSES, seed=4)
     q_ref = jnp.asarray([5.0, -5.0, 0.0, 4.0, -4.0, 6.0])
-    sols, valid = map(np.asarray, ik_batch(fk_batch(jnp.asarray(q)), q_ref, None, None))
-    base, _ = map(np.asarray, ik_batch(fk_batch(jnp.asarray(q)), None, None, None))
+    sols, valid = map(np.asarray, ik_batch(fk_batch(jnp.asarray(q)), q_ref, LOWER, UPPER))
+    base, _ = map(np.asarray, ik_batch(fk_batch(jnp.asarray(q)), ZERO, LOWER, UPPER))
     ref = np.broadcast_to(np.asarray(q_ref), sols.shape)
     np.testing.assert_allclose(_angle_diff(sols, base)[valid], 0.0, atol=1e-12)
     # Each angle is the in-limit 2 pi equivalent nearest the reference.
@@ -161,21 +184,21 @@ def test_ik_wraps_to_the_reference():
 
 @pytest.mark.parametrize("q5", [0.0, 1e-13, 1e-10, 1e-7, math.pi, math.pi - 1e-11])
 def test_ik_at_and_near_the_wrist_singularity(q5):
-    q = _random_q(64, seed=5)
+    q = _random_q(N_POSES, seed=5)
     q[:, 4] = q5
     T = fk_batch(jnp.asarray(q))
-    sols, valid = ik_batch(T, None, None, None)
+    sols, valid = ik_batch(T, ZERO, LOWER, UPPER)
     err = np.abs(np.asarray(fk_solutions(sols)) - np.asarray(T)[:, None]).max(axis=(-1, -2))
     assert np.all(np.isfinite(np.asarray(sols))) and np.asarray(valid).any(axis=1).all()
     assert err[np.asarray(valid)].max() < ROUND_TRIP_TOL
 
 
 def test_singular_wrist_takes_q6_from_the_reference_where_reachable():
-    bent = K.ur5_fk(jnp.asarray([0.3, -1.2, 1.4, -0.5, 0.0, 0.7]))
-    stretched = K.ur5_fk(jnp.asarray([0.3, -1.2, 0.15, -0.5, 0.0, 0.7]))  # q6 in [0.67, 2.82] keeps it reachable
+    bent = fk_one(jnp.asarray([0.3, -1.2, 1.4, -0.5, 0.0, 0.7]))
+    stretched = fk_one(jnp.asarray([0.3, -1.2, 0.15, -0.5, 0.0, 0.7]))  # q6 in [0.67, 2.82] keeps it reachable
     n_moved = 0
     for T, q6_ref, reachable in ((bent, 0.0, True), (bent, 1.1, True), (stretched, 1.5, True), (stretched, 0.0, False)):
-        sols, valid = map(np.asarray, K.ur5_ik(T, q_ref=jnp.asarray([0, 0, 0, 0, 0, q6_ref])))
+        sols, valid = _ik_one(T, [0, 0, 0, 0, 0, q6_ref])
         sols = sols[valid]
         singular = np.abs(np.sin(sols[:, 4])) < 1e-9  # the other shoulder branch is regular
         kept = singular & (np.abs(sols[:, 5] - q6_ref) < 1e-12)
@@ -184,7 +207,7 @@ def test_singular_wrist_takes_q6_from_the_reference_where_reachable():
         moved = singular & ~kept
         assert np.all(np.minimum(np.abs(sols[moved, 2]), math.pi - np.abs(sols[moved, 2])) < 1e-3)
         n_moved += moved.sum()
-        err = np.abs(np.asarray(jax.vmap(K.ur5_fk)(jnp.asarray(sols))) - np.asarray(T)).max()
+        err = np.abs(np.asarray(fk_solutions(jnp.asarray(sols[None]))) - np.asarray(T)).max()
         assert err < ROUND_TRIP_TOL
     assert n_moved > 0
 
@@ -196,25 +219,24 @@ def test_unreachable_poses_are_all_invalid_and_finite():
     poses[1, :3, 3] = [0.0, 0.0, 0.5]  # wrist centre inside the d4 cylinder about the base axis
     poses[1, :3, :3] = np.diag([1.0, -1.0, -1.0])
     poses[2, :3, 3] = rng.normal(size=3) * 3.0 + 3.0
-    sols, valid = K.ur5_ik(jnp.asarray(poses[0]))
+    sols, valid = ik_batch(jnp.asarray(np.resize(poses, (N_POSES, 4, 4))), ZERO, LOWER, UPPER)
     assert not np.asarray(valid).any() and np.all(np.isfinite(np.asarray(sols)))
-    _, valid = ik_batch(jnp.asarray(poses), None, None, None)
-    assert not np.asarray(valid).any()
-    q, ok = K.ur5_ik_nearest(jnp.asarray(poses[0]), jnp.full(6, 0.2))
-    assert not bool(ok)
-    np.testing.assert_array_equal(np.asarray(q), 0.2)
+    q_cur = np.full((N_NEAREST, 6), 0.2)
+    q, ok = nearest_batch(jnp.asarray(np.resize(poses, (N_NEAREST, 4, 4))), jnp.asarray(q_cur))
+    assert not np.asarray(ok).any()
+    np.testing.assert_array_equal(np.asarray(q), q_cur)
 
 
 def test_ik_gradients_are_finite_at_degenerate_poses():
-    singular = K.ur5_fk(jnp.asarray([0.3, -1.2, 1.4, -0.5, 0.0, 0.7]))
+    singular = fk_one(jnp.asarray([0.3, -1.2, 1.4, -0.5, 0.0, 0.7]))
     far = jnp.eye(4).at[:3, 3].set(jnp.asarray([1.3, 0.4, 0.2]))
     for T in (singular, far):
-        g = jax.jacfwd(lambda x: K.ur5_ik(x)[0])(T)
+        g = ik_jacobian(T)
         assert np.all(np.isfinite(np.asarray(g)))
 
 
 def test_nearest_solution_is_the_branch_next_to_the_current_joints():
-    q_cur = _random_q(64, seed=7, span=math.pi - 0.1)
+    q_cur = _random_q(N_NEAREST, seed=7, span=math.pi - 0.1)
     q_target = q_cur + np.random.default_rng(8).normal(scale=0.02, size=q_cur.shape)
     q, ok = nearest_batch(fk_batch(jnp.asarray(q_target)), jnp.asarray(q_cur))
     assert np.asarray(ok).all()
@@ -222,23 +244,18 @@ def test_nearest_solution_is_the_branch_next_to_the_current_joints():
 
 
 def test_ik_float32_round_trip():
-    q = _random_q(64, seed=9).astype(np.float32)
-    T = jax.vmap(K.ur5_fk)(jnp.asarray(q))
-    sols, valid = jax.vmap(K.ur5_ik)(T)
-    assert sols.dtype == jnp.float32
+    q = _random_q(N_POSES, seed=9).astype(np.float32)
+    T = fk_batch(jnp.asarray(q))
+    sols, valid = ik_batch(T, ZERO.astype(jnp.float32), LOWER.astype(jnp.float32), UPPER.astype(jnp.float32))
+    assert T.dtype == sols.dtype == jnp.float32
     back = np.asarray(fk_solutions(sols.astype(jnp.float64)))
     err = np.abs(back - np.asarray(T, np.float64)[:, None]).max(axis=(-1, -2))
     assert np.asarray(valid).any(axis=1).all() and err[np.asarray(valid)].max() < ROUND_TRIP_TOL_F32
 
 
-def test_jitted_ik_does_not_retrace():
-    traces = []
-
-    def counted(T):
-        traces.append(1)
-        return jax.vmap(K.ur5_ik)(T)
-
-    f = jax.jit(counted)
+def test_jitted_ik_does_not_retrace(round_trip):
+    n = len(_IK_TRACES)
     for seed in (10, 11):
-        jax.block_until_ready(f(fk_batch(jnp.asarray(_random_q(8, seed)))))
-    assert len(traces) == 1
+        T = fk_batch(jnp.asarray(_random_q(N_POSES, seed)))
+        jax.block_until_ready(ik_batch(T, jnp.asarray(np.full(6, 0.1 * seed)), LOWER, UPPER))
+    assert len(_IK_TRACES) == n and _IK_TRACES.count(jnp.dtype(jnp.float64)) == 1
