@@ -48,9 +48,10 @@ class ObjectSpec:
     build: Callable[[], list]  # -> convex trimesh parts, build frame in millimetres (z up, bottom at z = 0)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ObjectModel:
-    """A built object. Meshes are shared with the cache: treat them as read-only.
+    """A built object (compared and hashed by identity). Meshes are shared with the cache:
+    treat them as read-only.
 
     mesh: watertight trimesh, object frame (centre of mass at the origin).
     parts: tuple of convex trimesh pieces (<= 64 hull vertices each) whose union is ``mesh``.
