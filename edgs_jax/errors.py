@@ -70,3 +70,7 @@ class SafetyEnvelopeError(InputError):
         super().__init__(message)
         self.waypoint = waypoint
         self.limit = limit
+
+
+class ServiceError(EdgsError):
+    """An external service (e.g. a VLM endpoint) failed, or answered in a form that cannot be used."""

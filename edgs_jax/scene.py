@@ -339,20 +339,20 @@ def _separated(a: np.ndarray, b: np.ndarray, gap: float) -> bool:
 
 def place_objects(rng: np.random.Generator, items: Sequence[tuple[str, str | None]],
                   region=((-0.22, 0.26), (-0.30, 0.30)), gap: float = 0.01, max_tries: int = 300,
-                  catalog: Catalog | None = None) -> tuple[ObjectPlacement, ...]:
+                  catalog: Catalog | None = None, drop: float = DROP_HEIGHT) -> tuple[ObjectPlacement, ...]:
     """Non-overlapping upright placements (random yaw) of ``items`` (name, colour) inside ``region``.
 
     region: ((x_min, x_max), (y_min, y_max)) metres on the table top; every
     footprint lies inside it and at least ``gap`` metres from the others.
-    Objects start ``DROP_HEIGHT`` above resting on z = 0; settle them with
-    ``BuiltScene.settle``.
+    Objects start ``drop`` metres above resting on z = 0 (default
+    ``DROP_HEIGHT``); settle them with ``settle_scene``.
     """
     catalog = catalog or _default_catalog
     (x0, x1), (y0, y1) = region
     placed, polys = [], []
     for name, color in items:
         obj = catalog(name, color)
-        z = -float(np.asarray(obj.mesh.vertices)[:, 2].min()) + DROP_HEIGHT
+        z = -float(np.asarray(obj.mesh.vertices)[:, 2].min()) + drop
         for _ in range(max_tries):
             yaw = rng.uniform(-np.pi, np.pi)
             poly = _footprint(obj.mesh, yaw)

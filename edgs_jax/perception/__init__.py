@@ -1,1 +1,23 @@
-"""Perception: RGB-D observations, point clouds, table plane, instance segmentation."""
+"""Perception: RGB-D observations, point clouds, the table plane, instance segmentation."""
+
+from edgs_jax.perception.camera import Observation, backproject, intrinsics, look_at, project
+from edgs_jax.perception.cloud import cloud_with_normals, masked_cloud
+from edgs_jax.perception.plane import TABLE_PLANE, Plane, fit_plane_ransac
+from edgs_jax.perception.segment import GeometricSegmenter, InstanceSegmenter, OracleSegmenter, TextSegmenter
+
+__all__ = [
+    "TABLE_PLANE",
+    "GeometricSegmenter",
+    "InstanceSegmenter",
+    "Observation",
+    "OracleSegmenter",
+    "Plane",
+    "TextSegmenter",
+    "backproject",
+    "cloud_with_normals",
+    "fit_plane_ransac",
+    "intrinsics",
+    "look_at",
+    "masked_cloud",
+    "project",
+]

@@ -1,0 +1,79 @@
+"""Depth -> world-frame point clouds with normals (organised and masked)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from edgs_jax.errors import InputError
+from edgs_jax.perception.camera import Observation, backproject
+
+# Fewest valid depth pixels a masked cloud may have.
+MIN_CLOUD_POINTS = 10
+
+
+def _pick_difference(points: np.ndarray, axis: int) -> np.ndarray:
+    """Per-pixel difference to a neighbour along ``axis``: the shorter of forward and backward.
+
+    Taking the shorter one keeps normals from mixing surfaces across depth
+    edges. NaN where neither neighbour has depth.
+    """
+    diff = np.diff(points, axis=axis)  # (H, W-1, 3) or (H-1, W, 3): diff[i] = p[i+1] - p[i]
+    sq = np.einsum("...k,...k->...", diff, diff)
+    sq = np.where(np.isnan(sq), np.inf, sq)
+    pad = [(0, 0)] * 3
+    pad[axis] = (1, 0)
+    bwd = np.pad(diff, pad, constant_values=np.nan)  # backward difference at i: p[i] - p[i-1]
+    bwd_sq = np.pad(sq, pad[:2], constant_values=np.inf)
+    pad[axis] = (0, 1)
+    fwd = np.pad(diff, pad, constant_values=np.nan)
+    fwd_sq = np.pad(sq, pad[:2], constant_values=np.inf)
+    return np.where((fwd_sq <= bwd_sq)[..., None], fwd, bwd)
+
+
+def organised_normals(points: np.ndarray, eye: np.ndarray) -> np.ndarray:
+    """Unit normals (H, W, 3) of an organised cloud (H, W, 3), facing the camera at ``eye`` (3,).
+
+    NaN where a pixel lacks a valid neighbour in either image direction.
+    """
+    n = np.cross(_pick_difference(points, 1), _pick_difference(points, 0))
+    norm = np.sqrt(np.einsum("...k,...k->...", n, n))[..., None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = n / norm
+    n[~(norm[..., 0] > 0)] = np.nan
+    flip = np.einsum("...k,...k->...", n, eye - points) < 0
+    n[flip] *= -1.0
+    return n
+
+
+def cloud_with_normals(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points (H, W, 3) world, normals (H, W, 3) world, valid (H, W) bool) of a whole observation."""
+    points = backproject(obs.depth, obs.K, obs.T_world_camera)
+    normals = organised_normals(points, obs.T_world_camera[:3, 3])
+    valid = np.isfinite(points[..., 0]) & np.isfinite(normals[..., 0])
+    return points, normals, valid
+
+
+def check_mask(mask, shape: tuple[int, int], name: str = "mask") -> np.ndarray:
+    """``mask`` as (H, W) bool matching ``shape``, or InputError (wrong shape, dtype, empty)."""
+    mask = np.asarray(mask)
+    if mask.shape != tuple(shape):
+        raise InputError(f"{name} must be (H, W) = {tuple(shape)} like the depth image, got {mask.shape}")
+    if mask.dtype != bool:
+        raise InputError(f"{name} must be a bool array, got dtype {mask.dtype}")
+    if not mask.any():
+        raise InputError(f"{name} is empty (no pixel set)")
+    return mask
+
+
+def masked_cloud(obs: Observation, mask, min_points: int = MIN_CLOUD_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """World points (n, 3) and unit normals (n, 3) of the pixels under ``mask`` that have depth.
+
+    Raises InputError on a mask of the wrong size, an empty mask, or fewer
+    than ``min_points`` pixels with depth under it.
+    """
+    mask = check_mask(mask, obs.shape)
+    points, normals, valid = cloud_with_normals(obs)
+    keep = mask & valid
+    if keep.sum() < min_points:
+        raise InputError(f"only {int(keep.sum())} of {int(mask.sum())} mask pixels have depth; need {min_points}")
+    return points[keep], normals[keep]

@@ -1,0 +1,136 @@
+"""Measured visual features of one segment: size, footprint, surface, colour.
+
+Everything is computed from the observation alone (depth, camera, RGB,
+the segment's mask and the table plane); no ground truth. Lengths in metres.
+
+- ``top_height``: 97th percentile of the points' height above the table.
+- ``extents`` (major, minor): 2nd-98th percentile spread of the points
+  projected on the table, along their principal axes.
+- ``fill``: area of the footprint's convex hull / (major * minor)
+  (a box ~ 1, a cylinder or sphere ~ pi / 4, a banana or an L less).
+- ``mean_height``: mean point height / top height (flat-topped ~ 1, a dome less).
+- ``flat_share``: share of points whose normal is within 18 degrees of the
+  plane normal (horizontal faces).
+- ``lab``: robust CIELAB colour of the segment: the median of its lit pixels
+  (lightness between the 40th and the 95th percentile, so shaded sides and
+  specular highlights are left out), inside the mask eroded by one pixel.
+- ``chroma``: median chromaticity rgb / (r + g + b) of the pixels that are
+  not near black; shading scales a Lambertian surface's rgb, so this is
+  the surface colour's hue and saturation whatever the light.
+- ``brightness``: 90th percentile of max(r, g, b) / 255 (tells white, grey
+  and black apart, which share one chromaticity).
+- ``gloss``: share of near-white, near-saturated pixels (specular highlights).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import ConvexHull, QhullError
+from skimage.color import rgb2lab
+
+from edgs_jax.errors import InputError
+from edgs_jax.perception.camera import Observation
+from edgs_jax.perception.cloud import check_mask, cloud_with_normals
+from edgs_jax.perception.plane import TABLE_PLANE, Plane
+
+MIN_SEGMENT_PIXELS = 20
+_FLAT_COS = np.cos(np.deg2rad(18.0))
+
+
+@dataclass(frozen=True)
+class SegmentFeatures:
+    """Measured features of one segment (see the module docstring). centroid: (3,) world, metres."""
+
+    n_pixels: int
+    centroid: np.ndarray
+    top_height: float
+    extents: tuple[float, float]
+    major_axis: np.ndarray  # (2,) unit, in the table plane (world x, y)
+    fill: float
+    mean_height: float
+    flat_share: float
+    lab: np.ndarray  # (3,)
+    chroma: np.ndarray  # (3,)
+    brightness: float
+    gloss: float
+
+    def geometry_vector(self) -> np.ndarray:
+        """(6,) [log top height, log major, log minor, fill, mean height, flat share] for classification."""
+        return np.array([np.log(max(self.top_height, 1e-3)), np.log(max(self.extents[0], 1e-3)),
+                         np.log(max(self.extents[1], 1e-3)), self.fill, self.mean_height, self.flat_share])
+
+
+class FrameCache:
+    """Per-observation quantities shared by every segment: cloud, normals, heights, Lab image."""
+
+    def __init__(self, obs: Observation, plane: Plane = TABLE_PLANE):
+        self.obs = obs
+        self.points, self.normals, self.valid = cloud_with_normals(obs)
+        self.height = np.where(self.valid, plane.height(np.nan_to_num(self.points)), np.nan)
+        self.plane_normal = np.asarray(plane.normal)
+        self.lab = rgb2lab(obs.rgb)
+
+
+def _footprint(xy: np.ndarray) -> tuple[tuple[float, float], np.ndarray, float]:
+    centre = np.median(xy, axis=0)
+    cov = np.cov((xy - centre).T) if len(xy) > 2 else np.eye(2)
+    w, v = np.linalg.eigh(cov)
+    axes = v[:, ::-1]
+    proj = (xy - centre) @ axes
+    lo, hi = np.percentile(proj, [2, 98], axis=0)
+    ext = np.maximum(hi - lo, 1e-3)
+    keep = np.all((proj >= lo) & (proj <= hi), axis=1)
+    try:
+        area = ConvexHull(proj[keep]).volume if keep.sum() >= 3 else 0.0
+    except QhullError:
+        area = 0.0
+    return (float(ext[0]), float(ext[1])), axes[:, 0], float(min(area / (ext[0] * ext[1]), 1.0))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(v)
+    return v / norm if norm > 1e-12 else np.array([1.0, 0.0])
+
+
+def _chroma(rgb: np.ndarray) -> tuple[np.ndarray, float]:
+    rgb = rgb.astype(float)
+    peak = rgb.max(axis=1)
+    lit = rgb[peak > 20] if (peak > 20).sum() >= 3 else rgb + 1.0
+    chroma = np.median(lit / lit.sum(axis=1, keepdims=True), axis=0)
+    return chroma / chroma.sum(), float(np.percentile(peak, 90) / 255.0)
+
+
+def _robust_lab(lab_pixels: np.ndarray) -> np.ndarray:
+    L = lab_pixels[:, 0]
+    lo, hi = np.percentile(L, [40, 95])
+    sel = (L >= lo) & (L <= hi)
+    return np.median(lab_pixels[sel] if sel.sum() >= 3 else lab_pixels, axis=0)
+
+
+def segment_features(frame: FrameCache, mask) -> SegmentFeatures:
+    """Features of the segment ``mask`` (H, W) bool in the frame; InputError if it has too little depth."""
+    mask = check_mask(mask, frame.obs.shape)
+    keep = mask & frame.valid
+    if keep.sum() < MIN_SEGMENT_PIXELS:
+        raise InputError(f"segment has {int(keep.sum())} pixels with depth; need {MIN_SEGMENT_PIXELS}")
+    points, normals, h = frame.points[keep], frame.normals[keep], frame.height[keep]
+    top = float(np.percentile(h, 97))
+    n = frame.plane_normal
+    on_plane = points - np.outer(points @ n, n)
+    basis = np.linalg.svd(np.eye(3) - np.outer(n, n))[0][:, :2]
+    extents, major, fill = _footprint(on_plane @ basis)
+    inner = ndimage.binary_erosion(mask)
+    region = inner if inner.sum() >= MIN_SEGMENT_PIXELS else mask
+    pixels = frame.lab[region]
+    lab = _robust_lab(pixels)
+    chroma, brightness = _chroma(frame.obs.rgb[region])
+    gloss = float(np.mean((pixels[:, 0] > 92) & (np.hypot(pixels[:, 1], pixels[:, 2]) < 12)))
+    return SegmentFeatures(
+        n_pixels=int(mask.sum()), centroid=np.median(points, axis=0), top_height=max(top, 1e-3),
+        extents=extents, major_axis=_unit((basis @ major)[:2]), fill=fill,
+        mean_height=float(np.clip(np.mean(h) / max(top, 1e-3), 0, 1)),
+        flat_share=float(np.mean(normals @ n > _FLAT_COS)), lab=lab, chroma=chroma, brightness=brightness,
+        gloss=gloss)

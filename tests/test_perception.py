@@ -1,0 +1,148 @@
+"""Perception: clouds and normals, the table plane, class-agnostic segmentation vs ground truth.
+
+References: the known table plane (z = 0) and least squares for RANSAC, the
+renderer's ground-truth instance ids for the segmenter (IoU after optimal
+one-to-one matching, scipy's Hungarian solver).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from edgs_jax import objects
+from edgs_jax import scene as S
+from edgs_jax.errors import InputError
+from edgs_jax.perception import (
+    GeometricSegmenter,
+    InstanceSegmenter,
+    OracleSegmenter,
+    TextSegmenter,
+    cloud_with_normals,
+    fit_plane_ransac,
+    masked_cloud,
+)
+
+SEGMENT_MEAN_IOU = 0.85  # mean IoU of the matched segments over all ground-truth objects
+SEGMENT_MIN_IOU = 0.5  # every object found at least this well
+NORMAL_TOLERANCE_DEG = 1.0
+PLANE_OFFSET_TOLERANCE = 0.002  # m
+
+
+def _rest(name):
+    return objects.get(name).rest_height
+
+
+def _scene(seed: int, n: int = 6):
+    rng = np.random.default_rng(seed)
+    names = objects.names()
+    items = [(names[i], None) for i in rng.choice(len(names), n, replace=False)]
+    return S.settle_scene(S.Scene(objects=S.place_objects(rng, items)))
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    return [S.render_observation(_scene(seed)) for seed in (21, 22)]
+
+
+def matched_ious(masks, obs):
+    ids = [i for i in sorted(obs.instance_names) if (obs.segmentation == i).sum() >= 60]
+    gts = [obs.segmentation == i for i in ids]
+    iou = np.array([[(m & g).sum() / (m | g).sum() for m in masks] for g in gts]) if masks else np.zeros((len(gts), 1))
+    rows, cols = linear_sum_assignment(-iou)
+    best = np.zeros(len(gts))
+    best[rows] = iou[rows, cols]
+    return best
+
+
+def test_table_normals_point_up(rendered):
+    points, normals, valid = cloud_with_normals(rendered[0])
+    table = valid & (np.abs(points[..., 2]) < 1e-3)
+    angle = np.degrees(np.arccos(np.clip(normals[table][:, 2], -1, 1)))
+    assert table.mean() > 0.5 and np.percentile(angle, 99) < NORMAL_TOLERANCE_DEG
+
+
+def test_normals_of_a_sphere_point_outward():
+    r = objects.get("orange").rest_height
+    centre = np.array([0.0, 0.0, r])
+    obs = S.render_observation(S.Scene(objects=(S.ObjectPlacement("orange", tuple(centre)),)))
+    points, normals = masked_cloud(obs, obs.gt_mask(1))
+    radial = (points - centre) / np.linalg.norm(points - centre, axis=1, keepdims=True)
+    assert np.median(np.sum(radial * normals, axis=1)) > 0.95  # the orange is a slightly faceted sphere
+
+
+def test_ransac_finds_the_table(rendered):
+    obs = rendered[1]
+    points, _, valid = cloud_with_normals(obs)
+    plane, inliers = fit_plane_ransac(points[valid], np.random.default_rng(0))
+    assert np.degrees(np.arccos(plane.normal[2])) < NORMAL_TOLERANCE_DEG
+    assert abs(plane.offset) < PLANE_OFFSET_TOLERANCE
+    assert inliers.mean() > 0.5
+
+
+def test_ransac_matches_least_squares_on_a_noisy_plane():
+    rng = np.random.default_rng(1)
+    n = np.array([0.1, -0.05, 1.0]) / np.linalg.norm([0.1, -0.05, 1.0])
+    basis = np.linalg.svd(np.eye(3) - np.outer(n, n))[0][:, :2]
+    on_plane = rng.uniform(-0.5, 0.5, (3000, 2)) @ basis.T + 0.02 * n + rng.normal(0, 0.001, (3000, 1)) * n
+    outliers = rng.uniform(-0.5, 0.5, (1000, 3))
+    plane, inliers = fit_plane_ransac(np.vstack([on_plane, outliers]), rng)
+    centre = on_plane.mean(0)
+    ref = np.linalg.svd(on_plane - centre)[2][-1]
+    ref = ref if ref[2] > 0 else -ref
+    assert np.degrees(np.arccos(np.clip(np.dot(plane.normal, ref), -1, 1))) < 0.3
+    assert abs(plane.offset - ref @ centre) < 5e-4
+    assert inliers[:3000].mean() > 0.95
+
+
+@pytest.mark.parametrize("plane", ["known", "ransac"])
+def test_geometric_segmenter_against_ground_truth(rendered, plane):
+    seg = GeometricSegmenter() if plane == "known" else GeometricSegmenter(plane="ransac")
+    for obs in rendered:
+        ious = matched_ious(seg.segment(obs), obs)
+        assert ious.mean() > SEGMENT_MEAN_IOU, ious
+        assert ious.min() > SEGMENT_MIN_IOU, ious
+
+
+def test_touching_objects_of_different_colours_split():
+    box = objects.get("cracker_box")
+    x = box.extents[0] / 2  # two boxes face to face along x, touching
+    scene = S.Scene(objects=(S.ObjectPlacement("cracker_box", (-x, 0.0, box.rest_height), color="red"),
+                             S.ObjectPlacement("cracker_box", (x + 1e-4, 0.0, box.rest_height), color="blue")))
+    obs = S.render_observation(scene)
+    ious = matched_ious(GeometricSegmenter().segment(obs), obs)
+    assert ious.min() > 0.9, ious
+
+
+def test_oracle_and_protocols(rendered):
+    obs = rendered[0]
+    masks = OracleSegmenter().segment(obs)
+    assert len(masks) == len(obs.instance_names) or all(m.any() for m in masks)
+    assert all(m.dtype == bool and m.shape == obs.shape for m in masks)
+    assert isinstance(OracleSegmenter(), InstanceSegmenter) and isinstance(GeometricSegmenter(), InstanceSegmenter)
+
+    class Stub:
+        def segment_text(self, rgb, text):
+            return np.zeros((0, *rgb.shape[:2]), bool), np.zeros(0)
+
+    assert isinstance(Stub(), TextSegmenter)
+    no_gt = S.render_observation(S.Scene(), segmentation=False)
+    with pytest.raises(InputError, match="ground-truth"):
+        OracleSegmenter().segment(no_gt)
+
+
+def test_masked_cloud_errors(rendered):
+    obs = rendered[0]
+    with pytest.raises(InputError, match="empty"):
+        masked_cloud(obs, np.zeros(obs.shape, bool))
+    with pytest.raises(InputError, match=r"\(H, W\)"):
+        masked_cloud(obs, np.ones((10, 10), bool))
+    with pytest.raises(InputError, match="bool"):
+        masked_cloud(obs, np.ones(obs.shape, np.uint8))
+    one = np.zeros(obs.shape, bool)
+    one[0, 0] = True
+    with pytest.raises(InputError, match="have depth"):
+        masked_cloud(obs, one)
+    with pytest.raises(InputError, match="plane"):
+        GeometricSegmenter(plane="guess").segment(obs)

@@ -1,0 +1,293 @@
+"""RERE: parsing, attributes, alignment, questions, T_final, mu, the literal grounder, the VLM client.
+
+References: the rendered scene's ground truth (which placement is which
+object, colour and material), the object set's material table for mu, and
+recorded VLM request/response pairs (tests/fixtures/rere_vlm_*.json).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edgs_jax import objects
+from edgs_jax import scene as S
+from edgs_jax.errors import ClarificationNeeded, InputError, ServiceError
+from edgs_jax.perception import GeometricSegmenter, Observation, OracleSegmenter
+from edgs_jax.rere import (
+    LiteralGrounder,
+    VLMEnricher,
+    calibrate,
+    describe_segments,
+    enrich,
+    material_mu,
+    parse,
+)
+from edgs_jax.rere import lexicon as lx
+from edgs_jax.rere.attributes import SegmentAttributes
+from edgs_jax.rere.features import SegmentFeatures
+
+FIXTURES = Path(__file__).parent / "fixtures"
+SUBSET = ("mug", "glass", "banana", "apple", "soda_can", "sponge", "water_bottle", "bowl")
+MASK_IOU = 0.8  # the geometric segmenter's mask of the target vs ground truth
+
+# name, colour, (x, y): red mug on the left, blue mug on the right, banana in front, glass at the back.
+LAYOUT = (("mug", "red", (0.0, 0.18)), ("mug", "blue", (0.05, -0.15)), ("banana", None, (-0.12, 0.0)),
+          ("glass", None, (0.18, 0.02)), ("apple", None, (0.16, 0.24)))
+
+
+@pytest.fixture(scope="module")
+def model():
+    return calibrate(names=SUBSET, views=2)
+
+
+@pytest.fixture(scope="module")
+def world(model):
+    placements = tuple(S.ObjectPlacement(n, (x, y, objects.get(n).rest_height), color=c) for n, c, (x, y) in LAYOUT)
+    obs = S.render_observation(S.Scene(objects=placements))
+    oracle = describe_segments(obs, OracleSegmenter().segment(obs), model)
+    return obs, oracle
+
+
+def gt_of(world, result):
+    """Ground-truth placement index (0-based) of the chosen segment, by mask overlap."""
+    obs, _ = world
+    ids, counts = np.unique(obs.segmentation[result.mask], return_counts=True)
+    return int(ids[np.argmax(counts)]) - 1
+
+
+def ask(world, model, text):
+    return enrich(text, world[0], model=model, segments=world[1])
+
+
+# ----------------------------------------------------------------------------- parsing
+
+
+@pytest.mark.parametrize("text, objects_, extra", [
+    ("give me the red mug on the left please", {"mug"}, dict(colors={"red"}, positions=((1, 1),))),
+    ("something to drink from", {"mug", "glass"}, dict(functional=True)),
+    ("something to drink", {"water_bottle", "soda_can"}, dict(functional=True)),
+    ("the orange", {"orange"}, dict(colors=set())),
+    ("the orange mug", {"mug"}, dict(colors={"orange"})),
+    ("the glass bottle", {"water_bottle"}, dict(materials={"glass"})),
+    ("can you pass the can", {"spam_can", "soda_can"}, dict()),
+    ("the second cup from the right", {"mug", "glass"}, dict(ordinal=(1, 1, -1))),
+    ("the cups", {"mug", "glass"}, dict()),
+    ("the round yellow thing", None, dict(colors={"yellow"}, shapes={"round"})),
+    ("the fruit at the back", None, dict(category="fruit", positions=((0, 1),))),
+])
+def test_parse(text, objects_, extra):
+    q = parse(text)
+    assert (set(q.objects) if q.objects else None) == objects_
+    for key, value in extra.items():
+        got = getattr(q, key)
+        assert (set(got) if isinstance(got, frozenset) else got) == value, key
+
+
+def test_parse_relation_and_unknown_words():
+    q = parse("the mug next to the banana")
+    assert set(q.objects) == {"mug"} and q.relation[0] == "near" and set(q.relation[1].objects) == {"banana"}
+    q = parse("the thing to the left of the bowl")
+    assert q.objects is None and q.relation[0] == "left" and set(q.relation[1].objects) == {"bowl"}
+    assert parse("a unicorn").unknown == ("unicorn",)
+    literal = parse("something to drink from", literal=True)
+    assert literal.objects is None and not literal.functional
+
+
+def test_lexicon_covers_the_object_set():
+    entries = lx.default_entries()
+    assert {e.name for e in entries} == set(objects.names())
+    assert all(e.material in objects.MATERIALS and e.color in objects.COLORS for e in entries)
+    assert set(lx.COLOR_WORDS.values()) <= set(objects.COLORS)
+
+
+# ----------------------------------------------------------------------------- attributes
+
+
+def test_attributes_of_known_objects(world):
+    obs, segs = world
+    for (name, color, (x, y)), a in zip(LAYOUT, segs):
+        o = objects.get(name, color=color)
+        assert a.instance == name and a.color == o.color_name and a.material == o.material
+        assert a.shape == lx.shape_class(o.shape)
+        assert np.linalg.norm(a.centroid[:2] - (x, y)) < 0.05
+    assert segs[0].region[0] == "left" and segs[1].region[0] == "right" and segs[2].region[1] == "front"
+
+
+def test_describe_segments_rejects_bad_masks(world, model):
+    obs, _ = world
+    with pytest.raises(InputError, match="empty"):
+        describe_segments(obs, [np.zeros(obs.shape, bool)], model)
+    with pytest.raises(InputError, match="like the depth"):
+        describe_segments(obs, [np.ones((4, 4), bool)], model)
+
+
+# ----------------------------------------------------------------------------- alignment and questions
+
+
+@pytest.mark.parametrize("text, target, words", [
+    ("the red mug", 0, ("red", "mug")),
+    ("the mug on the right", 1, ("blue", "mug")),
+    ("the second mug from the left", 1, ("mug",)),
+    ("the yellow thing", 2, ("yellow", "banana")),
+    ("the transparent thing", 3, ("glass",)),
+    ("the apple", 4, ("red", "apple")),
+    ("the red fruit", 4, ("apple",)),
+    ("the fruit left of the glass", 4, ("apple",)),
+])
+def test_unique_requests_give_t_final_and_mu(world, model, text, target, words):
+    r = ask(world, model, text)
+    assert r.status == "unique" and r.question is None, r.question
+    assert gt_of(world, r) == target
+    assert all(w in r.enriched for w in words), r.enriched
+    name, color, _ = LAYOUT[target]
+    assert r.material == objects.get(name).material and r.mu == material_mu(r.material)
+    assert r.mu == objects.MATERIALS[objects.get(name).material].mu
+    assert r.raise_if_question() is r
+
+
+@pytest.mark.parametrize("text, choices", [
+    ("the mug", ("red mug", "blue mug")),
+    ("something to drink from", ("glass", "red mug", "blue mug")),
+    ("the red thing", ("apple", "mug")),
+])
+def test_ambiguous_requests_ask_naming_the_choices(world, model, text, choices):
+    r = ask(world, model, text)
+    assert r.status == "ambiguous" and r.segment is None and r.mask is None and r.mu is None
+    assert all(c in r.question for c in choices), r.question
+    assert len(r.choices) == len(choices)
+    with pytest.raises(ClarificationNeeded):
+        r.raise_if_question()
+
+
+@pytest.mark.parametrize("text, said", [("the green mug", "green mug"), ("a unicorn", "unicorn"),
+                                        ("the third mug from the left", "third mug")])
+def test_unmatched_requests_ask(world, model, text, said):
+    r = ask(world, model, text)
+    assert r.segment is None and r.status == "unmatched"
+    assert said in r.question and "I can see" in r.question
+
+
+def test_t_final_names_only_what_distinguishes(world, model):
+    r = ask(world, model, "the mug on the left")
+    assert r.enriched.startswith("the red") and "mug" in r.enriched
+    r_ins = enrich("the yellow thing", world[0], model=model, segments=world[1],
+                   enricher=__import__("edgs_jax.rere", fromlist=["RuleEnricher"]).RuleEnricher(model.entries, dims=("instance",)))
+    assert r_ins.enriched == "the yellow banana"  # the user's colour is carried, the instance added
+
+
+def test_geometric_segmenter_path(world, model):
+    obs, _ = world
+    r = enrich("the blue mug", obs, model=model, segmenter=GeometricSegmenter())
+    assert r.status == "unique" and gt_of(world, r) == 1
+    gt = obs.gt_mask(2)
+    assert (r.mask & gt).sum() / (r.mask | gt).sum() > MASK_IOU
+
+
+def test_external_text_segmenter_gives_the_mask(world, model):
+    obs, segs = world
+    seen = []
+
+    class Recorder:
+        def segment_text(self, rgb, text):
+            seen.append(text)
+            return segs[3].mask[None], np.array([0.9])
+
+    r = enrich("the transparent thing", obs, model=model, segments=segs, text_segmenter=Recorder())
+    assert seen == [r.enriched] and np.array_equal(r.mask, segs[3].mask)
+
+
+def test_literal_grounder(world, model):
+    _, segs = world
+    category_only = LiteralGrounder(model.entries, dims=("instance",), seed=0)
+    picks = {category_only.ground("the red mug", segs) for _ in range(20)}
+    assert picks == {0, 1}  # it cannot read the colour: it guesses between the mugs
+    full = LiteralGrounder(model.entries, seed=0)
+    assert full.ground("the red mug", segs) == 0
+    assert full.ground("the mug on the right", segs) == 1
+    assert full.ground("something to drink from", segs) in range(len(segs))  # no functional reading: a guess
+
+
+def test_bad_requests(world, model):
+    obs, segs = world
+    with pytest.raises(InputError, match="empty"):
+        enrich("  ", obs, model=model, segments=segs)
+    with pytest.raises(InputError, match="Observation"):
+        enrich("the mug", obs.rgb, model=model)
+    small = Observation(obs.rgb[:10, :10].copy(), obs.depth[:10, :10].copy(), obs.K, obs.T_world_camera)
+    with pytest.raises(InputError, match="frame size"):
+        enrich("the mug", small, model=model, segments=segs)
+
+
+# ----------------------------------------------------------------------------- VLM client, recorded pairs
+
+
+def _synthetic_frame():
+    """A deterministic 64 x 48 frame with two flat-topped segments (no rendering, no calibration)."""
+    rgb = np.full((48, 64, 3), 150, np.uint8)
+    rgb[10:20, 8:20] = (200, 30, 30)
+    rgb[28:40, 40:56] = (30, 60, 200)
+    K = np.array([[60.0, 0, 31.5], [0, 60.0, 23.5], [0, 0, 1]])
+    T = S.Camera().T_world_camera
+    obs = Observation(rgb, np.full((48, 64), 0.8, np.float32), K, T)
+    segs = []
+    for k, (box, name, color, xy) in enumerate([((slice(10, 20), slice(8, 20)), "mug", "red", (0.0, 0.18)),
+                                                 ((slice(28, 40), slice(40, 56)), "mug", "blue", (0.05, -0.15))]):
+        mask = np.zeros((48, 64), bool)
+        mask[box] = True
+        f = SegmentFeatures(int(mask.sum()), np.array([*xy, 0.04]), 0.08, (0.12, 0.09), np.array([1.0, 0]), 0.8,
+                            0.8, 0.3, np.zeros(3), np.full(3, 1 / 3), 0.8, 0.0)
+        segs.append(SegmentAttributes(k, mask, f, {name: 1.0}, {color: 1.0}, {"cylindrical": 1.0}, {"plastic": 1.0}))
+    return obs, segs
+
+
+def _replay(pair):
+    calls = []
+
+    def transport(url, headers, body, timeout):
+        calls.append((url, headers, json.loads(body)))
+        return json.dumps(pair["response"]).encode()
+
+    return transport, calls
+
+
+@pytest.mark.parametrize("name", ["rere_vlm_unique.json", "rere_vlm_ambiguous.json"])
+def test_vlm_client_on_recorded_pairs(name):
+    pair = json.loads((FIXTURES / name).read_text())
+    obs, segs = _synthetic_frame()
+    transport, calls = _replay(pair)
+    vlm = VLMEnricher(model=pair["request"]["model"], base_url="https://vlm.example/v1", api_key="k", transport=transport)
+    e = vlm.enrich(pair["text"], obs, segs)
+    url, headers, body = calls[0]
+    assert url == "https://vlm.example/v1/chat/completions" and headers["Authorization"] == "Bearer k"
+    image = body["messages"][1]["content"][1]["image_url"]["url"]
+    assert image.startswith("data:image/png;base64,")
+    body["messages"][1]["content"][1]["image_url"]["url"] = "<image>"
+    assert body == pair["request"]
+    expected = pair["expected"]
+    assert (e.status, e.segment, e.enriched, e.question, list(e.choices)) == (
+        expected["status"], expected["segment"], expected["enriched"], expected["question"], expected["choices"])
+
+
+def test_vlm_through_enrich_and_malformed_answers():
+    obs, segs = _synthetic_frame()
+    pair = json.loads((FIXTURES / "rere_vlm_unique.json").read_text())
+    transport, _ = _replay(pair)
+    r = enrich(pair["text"], obs, segments=segs, enricher=VLMEnricher(transport=transport, api_key=""))
+    assert r.segment == 0 and r.mu == material_mu("plastic")
+
+    def answering(content):
+        return VLMEnricher(transport=lambda *a: json.dumps({"choices": [{"message": {"content": content}}]}).encode())
+
+    with pytest.raises(ServiceError, match="valid segment ids"):
+        answering('{"target": 7, "enriched": "x"}').enrich("the mug", obs, segs)
+    with pytest.raises(ServiceError, match="not JSON"):
+        answering("the red one").enrich("the mug", obs, segs)
+    with pytest.raises(ServiceError, match="neither"):
+        answering('{"target": null}').enrich("the mug", obs, segs)
+    with pytest.raises(ServiceError, match="non-JSON"):
+        VLMEnricher(transport=lambda *a: b"<html>502</html>").enrich("the mug", obs, segs)
+    assert answering('```json\n{"target": 1, "enriched": "the blue mug"}\n```').enrich("m", obs, segs).segment == 1
