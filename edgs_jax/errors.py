@@ -32,7 +32,23 @@ class NoSpeechError(EdgsError):
 
 
 class RecognitionError(EdgsError):
-    """Speech was captured but not recognised with enough confidence."""
+    """Speech was captured but not recognised with enough confidence ("please repeat").
+
+    ``text`` is the best guess that was rejected, ``confidence`` its score in [0, 1].
+    """
+
+    def __init__(self, message: str, text: str | None = None, confidence: float | None = None):
+        super().__init__(message)
+        self.text = text
+        self.confidence = confidence
+
+
+class AudioDeviceError(EdgsError, RuntimeError):
+    """No usable microphone: sounddevice/PortAudio missing or no input device."""
+
+
+class SynthesisError(EdgsError, RuntimeError):
+    """The speech synthesiser (espeak-ng) is missing or failed."""
 
 
 class ClarificationNeeded(EdgsError):
