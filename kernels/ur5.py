@@ -65,10 +65,6 @@ UR5_Q_UPPER = -UR5_Q_LOWER
 # (cos alpha, sin alpha) per joint, exact so that zeros stay exact.
 _ALPHA_CS = ((0.0, 1.0), (1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 0.0))
 
-# Branch signs (8,): +1 / -1 of the shoulder, wrist and elbow arccos.
-_BRANCH = np.array([[1 - 2 * ((b >> s) & 1) for s in (2, 1, 0)] for b in range(8)], dtype=np.float64)
-
-
 def _dh_lengths(dh: URDH) -> tuple[tuple[float, float], ...]:
     """(d_i, a_i) per joint."""
     return ((dh.d1, 0.0), (0.0, dh.a2), (0.0, dh.a3), (dh.d4, 0.0), (dh.d5, 0.0), (dh.d6, 0.0))
@@ -107,14 +103,6 @@ def ur5_fk(q: jnp.ndarray, dh: URDH = UR5_DH) -> jnp.ndarray:
     return out
 
 
-def _rigid_inverse(T: jnp.ndarray) -> jnp.ndarray:
-    """Inverse (..., 4, 4) of rigid transforms T (..., 4, 4)."""
-    R_t = jnp.swapaxes(T[..., :3, :3], -1, -2)
-    p = -jnp.einsum("...ij,...j->...i", R_t, T[..., :3, 3])
-    top = jnp.concatenate([R_t, p[..., None]], axis=-1)
-    return jnp.concatenate([top, T[..., 3:, :]], axis=-2)
-
-
 def _safe_arccos(x: jnp.ndarray, tol: float) -> tuple[jnp.ndarray, jnp.ndarray]:
     """(arccos(clip(x)), |x| <= 1 + tol); finite value and gradient everywhere."""
     inside = jnp.abs(x) < 1.0
@@ -132,20 +120,17 @@ def wrap_to_limits(q: jnp.ndarray, q_ref: jnp.ndarray, q_lower: jnp.ndarray, q_u
     """2*pi-equivalent of each angle inside the limits, nearest the reference.
 
     q: (..., 6) rad; q_ref, q_lower, q_upper: (6,). Returns (q_wrapped (..., 6),
-    in_limits (..., 6)); the reference is clipped into the limits first, so
-    three candidates (k = -1, 0, 1 turns from the nearest) suffice.
+    in_limits (..., 6)). The reference is clipped into the limits first; then
+    the equivalent within pi of it is the answer unless it leaves the limits,
+    in which case the next one back toward the reference is the only candidate.
     """
-    tol = 64.0 * jnp.finfo(q.dtype).eps * _TWO_PI
+    tol = 64.0 * float(jnp.finfo(q.dtype).eps) * _TWO_PI
     ref = jnp.broadcast_to(jnp.clip(q_ref, q_lower, q_upper), q.shape)
     lo, hi = jnp.broadcast_to(q_lower, q.shape), jnp.broadcast_to(q_upper, q.shape)
     nearest = ref + (jnp.remainder(q - ref + math.pi, _TWO_PI) - math.pi)
-    turns = _TWO_PI * jnp.array([0.0, -1.0, 1.0], dtype=q.dtype)
-    cands = nearest[..., None] + jnp.broadcast_to(turns, q.shape + (3,))  # (..., 6, 3)
-    inside = (cands >= (lo - tol)[..., None]) & (cands <= (hi + tol)[..., None])
-    dist = jnp.where(inside, jnp.abs(cands - ref[..., None]), jnp.inf)
-    pick = jnp.argmin(dist, axis=-1)
-    wrapped = jnp.take_along_axis(cands, pick[..., None], axis=-1)[..., 0]
-    return jnp.clip(wrapped, lo, hi), jnp.any(inside, axis=-1)
+    wrapped = jnp.where(nearest > hi + tol, nearest - _TWO_PI, jnp.where(nearest < lo - tol, nearest + _TWO_PI, nearest))
+    inside = (wrapped >= lo - tol) & (wrapped <= hi + tol)
+    return jnp.clip(wrapped, lo, hi), inside
 
 
 def _limits(dtype, q_lower, q_upper) -> tuple[jnp.ndarray, jnp.ndarray]:
@@ -155,7 +140,7 @@ def _limits(dtype, q_lower, q_upper) -> tuple[jnp.ndarray, jnp.ndarray]:
 
 
 def _singular_q6(T: jnp.ndarray, dh: URDH, p5: jnp.ndarray, s1: jnp.ndarray, c1: jnp.ndarray, q6_ref: jnp.ndarray) -> jnp.ndarray:
-    """q6 (8,) for a singular wrist: the angle nearest q6_ref that keeps the
+    """q6 (2,) per shoulder branch for a singular wrist: the angle nearest q6_ref that keeps the
     planar 3R sub-problem reachable.
 
     With z6 parallel to the joint-2 axis, the wrist-1 centre moves on a circle
@@ -164,11 +149,10 @@ def _singular_q6(T: jnp.ndarray, dh: URDH, p5: jnp.ndarray, s1: jnp.ndarray, c1:
     ``[(|a2| - |a3|)^2, (|a2| + |a3|)^2]`` (shrunk by 1e-9 relative).
     """
     R = T[:3, :3]
-    x1 = jnp.stack([c1, s1, jnp.zeros_like(c1)], axis=-1)  # (8, 3) frame-1 x axis; its y axis is base z
-    v = p5 - jnp.array([0.0, 0.0, dh.d1], dtype=T.dtype)
-    cx, cy = x1 @ v, jnp.broadcast_to(v[2], c1.shape)
-    Xx, Xy = x1 @ R[:, 0], jnp.broadcast_to(R[2, 0], c1.shape)
-    Yx, Yy = x1 @ R[:, 1], jnp.broadcast_to(R[2, 1], c1.shape)
+    # Components along the frame-1 axes x1 = (c1, s1, 0) and y1 = base z.
+    cx, cy = c1 * p5[0] + s1 * p5[1], p5[2] - dh.d1
+    Xx, Xy = c1 * R[0, 0] + s1 * R[1, 0], R[2, 0]
+    Yx, Yy = c1 * R[0, 1] + s1 * R[1, 1], R[2, 1]
     cX, cY = cx * Xx + cy * Xy, cx * Yx + cy * Yy
     A = cx**2 + cy**2 + dh.d5**2
     h2 = cX**2 + cY**2
@@ -185,45 +169,79 @@ def _singular_q6(T: jnp.ndarray, dh: URDH, p5: jnp.ndarray, s1: jnp.ndarray, c1:
     return phi0 + psi
 
 
-def _shoulder_and_wrist(T: jnp.ndarray, dh: URDH, sign: jnp.ndarray, tol: float, q6_ref: jnp.ndarray):
-    """q1, q5, q6 (8,) and their validity (8,) from the flange pose T (4, 4)."""
+def _unit_sqrt(x: jnp.ndarray) -> jnp.ndarray:
+    """sqrt(max(1 - x^2, 0)), gradient-safe at |x| >= 1."""
+    y = 1.0 - x * x
+    return jnp.where(y > 0.0, jnp.sqrt(jnp.where(y > 0.0, y, 1.0)), 0.0)
+
+
+def _shoulder(T: jnp.ndarray, dh: URDH, tol: float):
+    """Shoulder pan for the 2 shoulder branches: (q1, s1, c1, ok) each (2,), and p5 (3,).
+
+    ``q1 = atan2(p5y, p5x) +- arccos(d4 / r) + pi/2`` with p5 the wrist-2
+    centre; its sine and cosine come from angle sums, without trigonometry.
+    """
     R, p = T[:3, :3], T[:3, 3]
-    p5 = p - dh.d6 * R[:, 2]  # wrist-2 centre (on the joint-5 axis)
+    p5 = p - dh.d6 * R[:, 2]
     r2 = p5[0] ** 2 + p5[1] ** 2
     r_ok = r2 > dh.d4**2 * 1e-6
-    r = jnp.sqrt(jnp.where(r_ok, r2, 1.0))
-    phi, ok1 = _safe_arccos(dh.d4 / r, tol)
-    q1 = _safe_atan2(p5[1], p5[0], r_ok) + sign[:, 0] * phi + 0.5 * math.pi
-    s1, c1 = jnp.sin(q1), jnp.cos(q1)
-    # u = n^T R with n = (s1, -c1, 0): u = (s5 c6, -s5 s6, c5). Taking q5 from
-    # atan2 (not the positional arccos, which equals u[2] algebraically) keeps
-    # full precision near the wrist singularity.
-    u0 = R[0, 0] * s1 - R[1, 0] * c1
-    u1 = R[0, 1] * s1 - R[1, 1] * c1
-    u2 = R[0, 2] * s1 - R[1, 2] * c1
+    inv_r = 1.0 / jnp.sqrt(jnp.where(r_ok, r2, 1.0))
+    ca, sa = jnp.where(r_ok, p5[0] * inv_r, 1.0), jnp.where(r_ok, p5[1] * inv_r, 0.0)
+    cphi = dh.d4 * inv_r
+    sphi = jnp.array([1.0, -1.0], T.dtype) * _unit_sqrt(cphi)  # (2,) +- sin(arccos)
+    cos_sum, sin_sum = ca * cphi - sa * sphi, sa * cphi + ca * sphi  # angle of p5 +- phi
+    s1, c1 = cos_sum, -sin_sum  # plus pi/2
+    ok = jnp.broadcast_to(r_ok & (jnp.abs(cphi) <= 1.0 + tol), (2,))
+    return jnp.arctan2(s1, c1), s1, c1, ok, p5
+
+
+def _wrist(T: jnp.ndarray, dh: URDH, s1, c1, p5, q6_ref: jnp.ndarray):
+    """Wrist 2 and 3 for (shoulder, wrist) branches: q5, s5, c5, q6, s6, c6, each (2, 2).
+
+    ``u = n^T R`` with ``n = (s1, -c1, 0)`` equals ``(s5 c6, -s5 s6, c5)``;
+    q5 from ``atan2`` keeps full precision next to the singularity.
+    """
+    R = T[:3, :3]
+    u0, u1, u2 = (R[0, j] * s1 - R[1, j] * c1 for j in range(3))  # (2,) each
     s5_sq = u0**2 + u1**2
     s5_abs = jnp.where(s5_sq > 0.0, jnp.sqrt(jnp.where(s5_sq > 0.0, s5_sq, 1.0)), 0.0)
-    q5 = sign[:, 1] * jnp.arctan2(s5_abs, u2)
     singular = s5_abs < 1e-2 * math.sqrt(float(jnp.finfo(T.dtype).eps))
-    q6_singular = _singular_q6(T, dh, p5, s1, c1, q6_ref)
-    q6 = jnp.where(singular, q6_singular, _safe_atan2(-sign[:, 1] * u1, sign[:, 1] * u0, ~singular))
-    return q1, q5, q6, r_ok & ok1
+    q6_sing = _singular_q6(T, dh, p5, s1, c1, q6_ref)  # (2,)
+    w = jnp.array([1.0, -1.0], T.dtype)[None, :]  # wrist sign, (1, 2)
+    s5, c5 = w * s5_abs[:, None], jnp.broadcast_to(u2[:, None], (2, 2))
+    inv = (1.0 / jnp.where(singular, 1.0, s5_abs))[:, None]
+    s6 = jnp.where(singular[:, None], jnp.sin(q6_sing)[:, None], -w * u1[:, None] * inv)
+    c6 = jnp.where(singular[:, None], jnp.cos(q6_sing)[:, None], w * u0[:, None] * inv)
+    q6 = jnp.where(singular[:, None], q6_sing[:, None], jnp.arctan2(s6, c6))
+    return jnp.arctan2(s5, c5), s5, c5, q6, s6, c6
 
 
-def _planar(T: jnp.ndarray, dh: URDH, sign: jnp.ndarray, tol: float, q1, q5, q6):
-    """q2, q3, q4 (8,) and validity (8,) of the planar 3R sub-problem."""
-    (d1, _), _, _, _, (d5, _), (d6, _) = _dh_lengths(dh)
-    T01 = dh_transform(q1, d1, 0.0, *_ALPHA_CS[0])  # (8, 4, 4)
-    T46 = dh_transform(q5, d5, 0.0, *_ALPHA_CS[4]) @ dh_transform(q6, d6, 0.0, *_ALPHA_CS[5])
-    T14 = _rigid_inverse(T01) @ jnp.broadcast_to(T, T01.shape) @ _rigid_inverse(T46)
-    px, py = T14[:, 0, 3], T14[:, 1, 3]
+def _planar(T: jnp.ndarray, dh: URDH, tol: float, s1, c1, s5, c5, s6, c6):
+    """q2, q3, q4 and validity for all branches, each (2, 2, 2) (shoulder, wrist, elbow).
+
+    Works on ``T14 = T01^-1 T T46^-1`` written out by components (small matrix
+    products are slow under vmap on CPU): the wrist-1 centre is
+    ``o4 = p + R (d5 s6, d5 c6, -d6)`` and the x axis of frame 4 is
+    ``R (c5 c6, -c5 s6, -s5)``; frame 1 has axes x1 = (c1, s1, 0), y1 = z.
+    """
+    R, p = T[:3, :3], T[:3, 3]
+    s1, c1 = s1[:, None], c1[:, None]
+    o4 = [p[i] + R[i, 0] * (dh.d5 * s6) + R[i, 1] * (dh.d5 * c6) - R[i, 2] * dh.d6 for i in range(3)]
+    x4 = [R[i, 0] * (c5 * c6) - R[i, 1] * (c5 * s6) - R[i, 2] * s5 for i in range(3)]
+    px, py = c1 * o4[0] + s1 * o4[1], o4[2] - dh.d1  # (2, 2)
+    r14_00, r14_10 = c1 * x4[0] + s1 * x4[1], x4[2]
     c3 = (px**2 + py**2 - dh.a2**2 - dh.a3**2) / (2.0 * dh.a2 * dh.a3)
-    acos3, ok3 = _safe_arccos(c3, tol)
-    q3 = sign[:, 2] * acos3
+    ok3 = jnp.abs(c3) <= 1.0 + tol
+    e = jnp.array([1.0, -1.0], T.dtype)[None, None, :]  # elbow sign
+    s3, c3 = e * _unit_sqrt(c3)[..., None], jnp.broadcast_to(c3[..., None], (2, 2, 2))
+    q3 = jnp.arctan2(s3, c3)
+    # q2 = angle(px + i py) - angle(k), k = a2 + a3 e^{i q3}: one atan2 of p * conj(k).
+    kx, ky = dh.a2 + dh.a3 * c3, dh.a3 * s3
+    px, py = px[..., None], py[..., None]
     p_ok = px**2 + py**2 > 0.0
-    q2 = _safe_atan2(py, px, p_ok) - jnp.arctan2(dh.a3 * jnp.sin(q3), dh.a2 + dh.a3 * jnp.cos(q3))
-    q4 = jnp.arctan2(T14[:, 1, 0], T14[:, 0, 0]) - q2 - q3
-    return q2, q3, q4, ok3 & p_ok
+    q2 = _safe_atan2(py * kx - px * ky, px * kx + py * ky, p_ok)
+    q4 = jnp.arctan2(r14_10, r14_00)[..., None] - q2 - q3
+    return q2, q3, q4, ok3[..., None] & p_ok
 
 
 def ur5_ik(
@@ -246,12 +264,13 @@ def ur5_ik(
     q_ref = jnp.zeros(6, dtype) if q_ref is None else jnp.asarray(q_ref, dtype)
     lo, hi = _limits(dtype, q_lower, q_upper)
     tol = 64.0 * float(jnp.finfo(dtype).eps)
-    sign = jnp.asarray(_BRANCH, dtype=dtype)
-    q1, q5, q6, ok_a = _shoulder_and_wrist(T_base_flange, dh, sign, tol, q_ref[5])
-    q2, q3, q4, ok_b = _planar(T_base_flange, dh, sign, tol, q1, q5, q6)
-    raw = jnp.stack([q1, q2, q3, q4, q5, q6], axis=-1)  # (8, 6)
+    q1, s1, c1, ok1, p5 = _shoulder(T_base_flange, dh, tol)  # (2,)
+    q5, s5, c5, q6, s6, c6 = _wrist(T_base_flange, dh, s1, c1, p5, q_ref[5])  # (2, 2)
+    q2, q3, q4, ok3 = _planar(T_base_flange, dh, tol, s1, c1, s5, c5, s6, c6)  # (2, 2, 2)
+    full = lambda x: jnp.broadcast_to(x.reshape(x.shape + (1,) * (3 - x.ndim)), (2, 2, 2)).reshape(8)  # noqa: E731
+    raw = jnp.stack([full(x) for x in (q1, q2, q3, q4, q5, q6)], axis=-1)  # (8, 6), b = 4 sh + 2 wr + el
     sol, in_limits = wrap_to_limits(raw, q_ref, lo, hi)
-    valid = ok_a & ok_b & jnp.all(in_limits, axis=-1) & jnp.all(jnp.isfinite(raw), axis=-1)
+    valid = full(ok1) & full(ok3) & jnp.all(in_limits, axis=-1) & jnp.all(jnp.isfinite(raw), axis=-1)
     return jnp.where(valid[:, None], sol, jnp.broadcast_to(q_ref, sol.shape)), valid
 
 

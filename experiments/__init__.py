@@ -1,0 +1,1 @@
+"""edgs-jax experiments and benchmarks; run each as ``python -m experiments.<name>``."""
