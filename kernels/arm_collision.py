@@ -23,7 +23,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from edgs_kernels.ur5 import UR5_DH, URDH, ur5_fk_frames
+from edgs_kernels.ur5 import UR5_DH, URDH, matmul4, ur5_fk_frames
 
 # Clearance reported when a capsule has no valid point to measure against (m).
 NO_POINT_CLEARANCE = 1e3
@@ -83,7 +83,7 @@ def ur5_capsules(
 
 def frames_to_world(T_world_base: jnp.ndarray, frames: jnp.ndarray) -> jnp.ndarray:
     """Frames (n, 4, 4) in the base frame mapped to the world by T_world_base (4, 4)."""
-    return jnp.einsum("ij,njk->nik", T_world_base, frames)
+    return matmul4(jnp.broadcast_to(T_world_base, frames.shape), frames)
 
 
 def capsules_from_frames(frames: jnp.ndarray, capsules: ArmCapsules) -> tuple[jnp.ndarray, jnp.ndarray]:

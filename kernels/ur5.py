@@ -83,6 +83,17 @@ def dh_transform(theta: jnp.ndarray, d: float, a: float, cos_alpha: float, sin_a
     return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
+def matmul4(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """Product of 4x4 transforms (..., 4, 4) as broadcast multiply-adds.
+
+    XLA on CPU runs tiny batched ``dot``s slowly (float32 ~15x slower than
+    this form under vmap), so kinematics chains use it instead of ``@``.
+    """
+    shape = jnp.broadcast_shapes(a.shape, b.shape)
+    a, b = jnp.broadcast_to(a, shape), jnp.broadcast_to(b, shape)
+    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
 def ur5_fk_frames(q: jnp.ndarray, dh: URDH = UR5_DH) -> jnp.ndarray:
     """DH frames 0..6 in the base frame: (7, 4, 4) for q (6,) rad.
 
@@ -91,7 +102,7 @@ def ur5_fk_frames(q: jnp.ndarray, dh: URDH = UR5_DH) -> jnp.ndarray:
     """
     frames = [jnp.eye(4, dtype=q.dtype)]
     for i, ((d, a), (ca, sa)) in enumerate(zip(_dh_lengths(dh), _ALPHA_CS)):
-        frames.append(frames[-1] @ dh_transform(q[i], d, a, ca, sa))
+        frames.append(matmul4(frames[-1], dh_transform(q[i], d, a, ca, sa)))
     return jnp.stack(frames)
 
 
@@ -99,7 +110,7 @@ def ur5_fk(q: jnp.ndarray, dh: URDH = UR5_DH) -> jnp.ndarray:
     """Flange pose T_base_flange (4, 4) for joint angles q (6,) rad."""
     out = dh_transform(q[0], *_dh_lengths(dh)[0], *_ALPHA_CS[0])
     for i in range(1, 6):
-        out = out @ dh_transform(q[i], *_dh_lengths(dh)[i], *_ALPHA_CS[i])
+        out = matmul4(out, dh_transform(q[i], *_dh_lengths(dh)[i], *_ALPHA_CS[i]))
     return out
 
 
