@@ -25,11 +25,19 @@ compile serves every call of the same static sizes):
    into the limits.
 
 The noise-free trajectory is costed every iteration (as an extra rollout,
-before that iteration's update) and the cheapest one seen is returned, so the
-result never costs more than the straight line (iteration 0). Cost units: smoothness is the integral of the squared
-joint acceleration over a unit-duration trajectory (rad^2/s^3), collision is
-metres of margin violation summed over capsules and waypoints, joint limits
-radians, pose dimensionless; ``StompWeights`` scales each.
+before that iteration's update) and the cheapest one seen is returned, so
+the result never costs more than the straight line (iteration 0). Cost
+units: smoothness is the integral of the squared joint acceleration over a
+unit-duration trajectory (rad^2/s^3), collision is metres of margin
+violation summed over capsules and waypoints, joint limits radians, pose
+dimensionless; ``StompWeights`` scales each. The approach pose cost is the
+paper's "pose constraint" (the hand stays aligned with the target while it
+closes in); the pinned last waypoint is the goal pose itself.
+
+Cost per iteration is ``(K + 2) * T`` arm configurations against ``P``
+cloud points (brute force, 8 capsules each), so time grows linearly in P:
+voxel-downsample the obstacle cloud to a few hundred points. float32 is the
+intended working precision (about 3x faster than float64 here).
 
 Limits: collisions are checked at waypoints (and, for the reported minimum
 clearance, at the midpoints between them), not swept; no self-collision; the

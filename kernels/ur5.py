@@ -65,6 +65,7 @@ UR5_Q_UPPER = -UR5_Q_LOWER
 # (cos alpha, sin alpha) per joint, exact so that zeros stay exact.
 _ALPHA_CS = ((0.0, 1.0), (1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 0.0))
 
+
 def _dh_lengths(dh: URDH) -> tuple[tuple[float, float], ...]:
     """(d_i, a_i) per joint."""
     return ((dh.d1, 0.0), (0.0, dh.a2), (0.0, dh.a3), (dh.d4, 0.0), (dh.d5, 0.0), (dh.d6, 0.0))
@@ -151,8 +152,8 @@ def _limits(dtype, q_lower, q_upper) -> tuple[jnp.ndarray, jnp.ndarray]:
 
 
 def _singular_q6(T: jnp.ndarray, dh: URDH, p5: jnp.ndarray, s1: jnp.ndarray, c1: jnp.ndarray, q6_ref: jnp.ndarray) -> jnp.ndarray:
-    """q6 (2,) per shoulder branch for a singular wrist: the angle nearest q6_ref that keeps the
-    planar 3R sub-problem reachable.
+    """Singular-wrist q6 (2,), one per shoulder branch (s1, c1 (2,)): the angle
+    nearest q6_ref that keeps the planar 3R sub-problem reachable.
 
     With z6 parallel to the joint-2 axis, the wrist-1 centre moves on a circle
     of radius d5 as q6 turns; its squared distance from the shoulder in the
