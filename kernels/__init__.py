@@ -14,6 +14,17 @@ Rules every kernel follows:
 """
 
 from edgs_kernels import rotations
+from edgs_kernels.hand import hand_ctrl, hand_h_from_native, hand_h_from_qpos, hand_native_command, hand_qpos
+from edgs_kernels.kinematic_tree import GeomType, JointType, KinematicTree
+from edgs_kernels.kinematics import (
+    Kinematics,
+    forward_kinematics,
+    forward_kinematics_batch,
+    geom_frames,
+    kinematics,
+    site_frames,
+    site_positions,
+)
 from edgs_kernels.rotations import (
     axis_angle_to_quat,
     mat_to_quat,
@@ -49,6 +60,21 @@ from edgs_kernels.sdf import SDFField, point_triangle_distance_sq, sdf, sdf_and_
 
 __all__ = [
     "rotations",
+    "KinematicTree",
+    "JointType",
+    "GeomType",
+    "Kinematics",
+    "forward_kinematics",
+    "forward_kinematics_batch",
+    "kinematics",
+    "geom_frames",
+    "site_frames",
+    "site_positions",
+    "hand_ctrl",
+    "hand_qpos",
+    "hand_h_from_qpos",
+    "hand_native_command",
+    "hand_h_from_native",
     "axis_angle_to_quat",
     "mat_to_quat",
     "mat_to_rotvec",

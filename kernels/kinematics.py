@@ -1,0 +1,270 @@
+"""Forward kinematics of a ``KinematicTree``: body, geom and site frames.
+
+``forward_kinematics(model, qpos)`` is MuJoCo's ``mj_kinematics`` for one
+configuration: the same body order (world body 0 included), the same
+``xpos`` / ``xquat`` (quaternions normalised, sign as MuJoCo's). Pure JAX,
+one configuration per call: ``jax.vmap`` for batches, ``jax.jit`` at the
+caller, differentiable in ``qpos`` (and in the model's values). Everything
+follows the dtype of ``qpos``. ``forward_kinematics_batch`` computes the
+same for a leading batch axis with a faster memory layout.
+
+How: the joint motion of every body is turned into a local frame for all
+bodies at once, then one ``lax.scan`` step per body (MuJoCo's order,
+parents first) composes it with its parent's world frame. The step is
+compiled once, so compile time stays flat in the number of bodies; an
+unrolled tree compiled 5-20x slower here (XLA duplicates the shared
+ancestors into every consumer) and ran no faster.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from edgs_kernels.kinematic_tree import JointType, KinematicTree
+from edgs_kernels.rotations import quat_mul, quat_rotate, quat_to_mat
+
+
+class Kinematics(NamedTuple):
+    """All frames of one configuration, in the world frame (MuJoCo's ``mjData`` names).
+
+    xpos (nbody, 3), xquat (nbody, 4) wxyz, xmat (nbody, 3, 3);
+    geom_xpos (ngeom, 3), geom_xmat (ngeom, 3, 3);
+    site_xpos (nsite, 3), site_xmat (nsite, 3, 3).
+    """
+
+    xpos: jax.Array
+    xquat: jax.Array
+    xmat: jax.Array
+    geom_xpos: jax.Array
+    geom_xmat: jax.Array
+    site_xpos: jax.Array
+    site_xmat: jax.Array
+
+
+def forward_kinematics(model: KinematicTree, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Body frames of one configuration.
+
+    model: a ``KinematicTree``. qpos: (nq,) joint positions (rad for hinges,
+    m for slides; free joints pos (3) + quat (4); ball joints quat (4)).
+    Returns ``(xpos (nbody, 3), xquat (nbody, 4))`` in the world frame,
+    equal to MuJoCo's ``data.xpos`` / ``data.xquat`` after ``mj_kinematics``.
+    """
+    qpos = _check_qpos(model, qpos, batched=False)
+    frames = _body_frames(model, qpos)  # (nbody, 7)
+    return frames[:, :3], frames[:, 3:]
+
+
+def forward_kinematics_batch(model: KinematicTree, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``forward_kinematics`` of a batch, laid out for speed.
+
+    qpos: (n, nq), a leading batch axis. Returns ``(xpos (n, nbody, 3),
+    xquat (n, nbody, 4))``, equal to ``jax.vmap(forward_kinematics)``; the
+    work runs with the batch as the innermost (contiguous) axis, which
+    vectorises better than vmap's batch-outermost layout.
+    """
+    qpos = _check_qpos(model, qpos, batched=True)
+    frames = _body_frames(model, qpos.T)  # (nbody, 7, n)
+    frames = jnp.moveaxis(frames, -1, 0)  # (n, nbody, 7)
+    return frames[..., :3], frames[..., 3:]
+
+
+def _check_qpos(model: KinematicTree, qpos, batched: bool) -> jax.Array:
+    qpos = jnp.asarray(qpos)
+    want = "(n, %d)" % model.nq if batched else "(%d,)" % model.nq
+    if qpos.ndim != (2 if batched else 1) or qpos.shape[-1] != model.nq:
+        raise ValueError(f"qpos must have shape {want} for {model.mjcf_path}, got {qpos.shape}")
+    if not jnp.issubdtype(qpos.dtype, jnp.floating):
+        raise TypeError(f"qpos must be a floating-point array, got {qpos.dtype}")
+    for b, joints in enumerate(model.body_jntids):
+        if len(joints) > 1:
+            raise ValueError(f"body {model.body_names[b]!r} has {len(joints)} joints; one joint per body is supported")
+    return qpos
+
+
+def _body_frames(model: KinematicTree, qpos: jax.Array) -> jax.Array:
+    """World frames (nbody, 7, *S) = [pos (3), quat (4)] of qpos (nq, *S) ((nq,) for one configuration).
+
+    Every body's frame relative to its parent (``_local_frames``) is computed
+    for all bodies at once; a scan in MuJoCo's body order (parents first)
+    then composes each with its parent's world frame. The scan body is
+    compiled once, so compile time does not grow with the number of bodies.
+    """
+    local = _local_frames(model, qpos)  # (nbody, 7, *S)
+    world = jnp.zeros_like(local).at[0, 3].set(1.0)  # body 0 is the world: identity
+
+    def compose(world, body):
+        b, parent, frame = body
+        parent_frame = jax.lax.dynamic_index_in_dim(world, parent, keepdims=False)
+        pos, quat = _split(parent_frame)
+        local_pos, local_quat = _split(frame)
+        new_pos = _add(pos, _qrot(quat, local_pos))
+        new_quat = _qnormalize(_qmul(quat, local_quat))
+        return jax.lax.dynamic_update_index_in_dim(world, jnp.stack(new_pos + new_quat), b, 0), None
+
+    bodies = np.arange(1, model.nbody)
+    parents = np.asarray(model.body_parentid[1:], dtype=np.int32)
+    world, _ = jax.lax.scan(compose, world, (bodies, parents, local[1:]))
+    return world
+
+
+def _local_frames(model: KinematicTree, qpos: jax.Array) -> jax.Array:
+    """Each body's frame in its parent's frame, joint motion included: (nbody, 7, *S).
+
+    Hinge (axis a, anchor c, half angle t/2 with cos C, sin S): the local
+    rotation is ``bq (C, S a) = C bq + S (bq (0, a))`` and the local offset
+    ``bp + R(bq) (c - R(t) c) = bp - 2 S C R(bq)(a x c) - 2 S^2 R(bq)(a x (a x c))``
+    (rotation about the anchor, as ``mj_kinematics``). Slide: ``bp + d R(bq) a``.
+    Ball: ``bq q`` about the anchor. Free: ``qpos`` itself (its body's parent is the world).
+    """
+    dtype = qpos.dtype
+    batch = qpos.shape[1:]
+    kind, adr, jnt = _body_joints(model)
+    dq = jnp.concatenate([qpos - _expand(model.qpos0.astype(dtype), batch), jnp.zeros((1,) + batch, dtype)])
+    bq, bp = model.body_quat.astype(dtype), model.body_pos.astype(dtype)
+    axis = jnp.where((jnt >= 0)[:, None], model.jnt_axis.astype(dtype)[np.maximum(jnt, 0)], 0.0)
+    anchor = jnp.where((jnt >= 0)[:, None], model.jnt_pos.astype(dtype)[np.maximum(jnt, 0)], 0.0)
+    # Per-body constants (nbody, 4) / (nbody, 3), independent of qpos.
+    bq_axis = quat_mul(bq, jnp.concatenate([jnp.zeros_like(axis[:, :1]), axis], axis=-1))
+    u1 = -2.0 * quat_rotate(bq, jnp.cross(axis, anchor))
+    u2 = -2.0 * quat_rotate(bq, jnp.cross(axis, jnp.cross(axis, anchor)))
+    u3 = quat_rotate(bq, axis)
+
+    half = 0.5 * dq[np.where(kind == JointType.HINGE, adr, model.nq)]  # (nbody, *S); 0 without a hinge
+    c, s = jnp.cos(half)[:, None], jnp.sin(half)[:, None]  # (nbody, 1, *S)
+    slide = dq[np.where(kind == JointType.SLIDE, adr, model.nq)][:, None]
+    local_quat = c * _expand(bq, batch) + s * _expand(bq_axis, batch)
+    local_pos = _expand(bp, batch) + (s * c) * _expand(u1, batch) + (s * s) * _expand(u2, batch) + slide * _expand(u3, batch)
+    frames = jnp.concatenate([local_pos, local_quat], axis=1)  # (nbody, 7, *S)
+    for b in np.flatnonzero((kind == JointType.BALL) | (kind == JointType.FREE)):
+        frames = frames.at[b].set(_ball_or_free_frame(kind[b], adr[b], qpos, bp[b], bq[b], anchor[b], batch))
+    return frames
+
+
+def _ball_or_free_frame(kind, adr, qpos, bp, bq, anchor, batch):
+    """Local frame (7, *S) of a body with a free or a ball joint."""
+    if kind == JointType.FREE:
+        return jnp.concatenate([qpos[adr : adr + 3], _normalize_rows(qpos[adr + 3 : adr + 7])])
+    q = _normalize_rows(qpos[adr : adr + 4])  # (4, *S)
+    quat = _qmul(tuple(_expand(bq, batch)), tuple(q))
+    a = tuple(_expand(anchor, batch))
+    bpe = tuple(_expand(bp, batch))
+    offset = _qrot(tuple(_expand(bq, batch)), _sub(a, _qrot(tuple(q), a)))
+    return jnp.stack(_add(bpe, offset) + quat)
+
+
+def _body_joints(model: KinematicTree):
+    """Static per-body joint kind (-1 none), qpos address and joint id (-1 none), each (nbody,)."""
+    kind = np.full(model.nbody, -1)
+    adr = np.full(model.nbody, model.nq)
+    jnt = np.full(model.nbody, -1)
+    for b, joints in enumerate(model.body_jntids):
+        for j in joints:
+            kind[b], adr[b], jnt[b] = model.jnt_type[j], model.jnt_qposadr[j], j
+    return kind, adr, jnt
+
+
+def _expand(values: jax.Array, batch: tuple) -> jax.Array:
+    """values (..., k) -> (..., k, 1, ..., 1) broadcastable against a trailing batch shape."""
+    return values.reshape(values.shape + (1,) * len(batch))
+
+
+def _normalize_rows(q: jax.Array) -> jax.Array:
+    """q (4, *S) scaled to unit norm along axis 0."""
+    return q * jax.lax.rsqrt(jnp.sum(q * q, axis=0, keepdims=True))
+
+
+# Quaternion algebra on component tuples (w, x, y, z) / (x, y, z) whose
+# entries have the batch shape; the same formulas as ``rotations.quat_mul``
+# / ``quat_rotate`` / ``quat_normalize`` with the component axis first, so
+# a batch stays the innermost, contiguous axis.
+def _split(frame):
+    return tuple(frame[k] for k in range(3)), tuple(frame[k] for k in range(3, 7))
+
+
+def _add(a, b):
+    return tuple(x + y for x, y in zip(a, b))
+
+
+def _sub(a, b):
+    return tuple(x - y for x, y in zip(a, b))
+
+
+def _scale(v, s):
+    return tuple(x * s for x in v)
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _qmul(p, q):
+    w1, x1, y1, z1 = p
+    w2, x2, y2, z2 = q
+    return (
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    )
+
+
+def _qrot(q, v):
+    """v rotated by unit q: v + w t + u x t with t = 2 u x v."""
+    u = q[1:]
+    t = _scale(_cross(u, v), 2.0)
+    return _add(_add(v, _scale(t, q[0])), _cross(u, t))
+
+
+def _qnormalize(q):
+    inv = jax.lax.rsqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return _scale(q, inv)
+
+
+def geom_frames(model: KinematicTree, xpos: jax.Array, xquat: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """World frames of the geoms: ``(geom_xpos (ngeom, 3), geom_xmat (ngeom, 3, 3))``.
+
+    xpos (nbody, 3), xquat (nbody, 4): the output of ``forward_kinematics``.
+    """
+    return _attached_frames(model.geom_bodyid, model.geom_pos, model.geom_quat, xpos, xquat)
+
+
+def site_frames(model: KinematicTree, xpos: jax.Array, xquat: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """World frames of the sites: ``(site_xpos (nsite, 3), site_xmat (nsite, 3, 3))``.
+
+    xpos (nbody, 3), xquat (nbody, 4): the output of ``forward_kinematics``.
+    """
+    return _attached_frames(model.site_bodyid, model.site_pos, model.site_quat, xpos, xquat)
+
+
+def _attached_frames(bodyid, local_pos, local_quat, xpos, xquat):
+    dtype = xpos.dtype
+    if not bodyid:
+        return jnp.zeros((0, 3), dtype), jnp.zeros((0, 3, 3), dtype)
+    idx = jnp.asarray(bodyid)
+    parent_pos, parent_quat = xpos[idx], xquat[idx]
+    world_pos = parent_pos + quat_rotate(parent_quat, local_pos.astype(dtype))
+    world_quat = quat_mul(parent_quat, local_quat.astype(dtype))
+    return world_pos, quat_to_mat(world_quat)
+
+
+def kinematics(model: KinematicTree, qpos: jax.Array) -> Kinematics:
+    """Every frame of one configuration: bodies, geoms and sites (see ``Kinematics``).
+
+    qpos: (nq,). Same conventions as ``forward_kinematics``.
+    """
+    xpos, xquat = forward_kinematics(model, qpos)
+    geom_xpos, geom_xmat = geom_frames(model, xpos, xquat)
+    site_xpos, site_xmat = site_frames(model, xpos, xquat)
+    return Kinematics(xpos, xquat, quat_to_mat(xquat), geom_xpos, geom_xmat, site_xpos, site_xmat)
+
+
+def site_positions(model: KinematicTree, qpos: jax.Array, names: tuple[str, ...]) -> jax.Array:
+    """World positions (len(names), 3) of the named sites for one configuration qpos (nq,)."""
+    xpos, xquat = forward_kinematics(model, qpos)
+    ids = jnp.asarray([model.site_id(n) for n in names])
+    bodies = jnp.asarray([model.site_bodyid[model.site_id(n)] for n in names])
+    return xpos[bodies] + quat_rotate(xquat[bodies], model.site_pos[ids].astype(xpos.dtype))

@@ -1,0 +1,175 @@
+"""Forward kinematics against MuJoCo C (mj_kinematics), pytorch-kinematics and finite differences."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from edgs_jax import kernels as K
+from edgs_jax import robots
+
+POS_TOL_F64 = 1e-10  # m, float64 vs MuJoCo C
+POS_TOL_F32 = 1e-5  # m, float32 vs MuJoCo C (float64)
+ROT_TOL_F64 = 1e-10  # quaternion / rotation-matrix entries, float64
+ROT_TOL_F32 = 1e-5  # same, float32
+PK_TOL = 1e-6  # vs pytorch-kinematics: it stores frame offsets in float32 even in a float64 chain
+FD_STEP = 1e-6  # rad, central finite differences
+FD_TOL = 1e-7  # m/rad, Jacobian vs finite differences
+NUM_CONFIGS = 24
+TIP_SITES = ("little_tip", "ring_tip", "middle_tip", "index_tip", "thumb_tip")
+MODELS = {"hand": robots.inspire_hand, "ur5": robots.ur5, "ur5_hand": robots.ur5_with_hand}
+
+_batched_kinematics = jax.jit(jax.vmap(K.kinematics, in_axes=(None, 0)))
+
+
+def _random_qpos(model, n, seed):
+    """(n, nq) uniform within every joint's range (all models here are hinge-only)."""
+    lo, hi = np.asarray(model.jnt_range).T
+    return np.random.default_rng(seed).uniform(lo, hi, size=(n, model.nq))
+
+
+def _mujoco_frames(path, qpos):
+    """MuJoCo C mj_kinematics frames for each row of qpos."""
+    m = mujoco.MjModel.from_xml_path(path)
+    d = mujoco.MjData(m)
+    out = {k: [] for k in ("xpos", "xquat", "geom_xpos", "geom_xmat", "site_xpos", "site_xmat")}
+    for q in qpos:
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        for k in out:
+            out[k].append(np.array(getattr(d, k)))
+    return {k: np.stack(v) for k, v in out.items()}
+
+
+def _same_up_to_sign(q_ours, q_ref):
+    """Per-quaternion distance allowing q ~ -q: (..., 4) -> (...)."""
+    return np.minimum(np.abs(q_ours - q_ref).max(-1), np.abs(q_ours + q_ref).max(-1))
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_fk_matches_mujoco(name, dtype):
+    model = MODELS[name]()
+    qpos = _random_qpos(model, NUM_CONFIGS, seed=sorted(MODELS).index(name))
+    ref = _mujoco_frames(model.mjcf_path, qpos)
+    kin = _batched_kinematics(model, jnp.asarray(qpos, dtype))
+    assert kin.xpos.dtype == dtype and kin.xpos.shape == ref["xpos"].shape
+    pos_tol, rot_tol = (POS_TOL_F64, ROT_TOL_F64) if dtype == np.float64 else (POS_TOL_F32, ROT_TOL_F32)
+    for key in ("xpos", "geom_xpos", "site_xpos"):
+        ours = np.asarray(getattr(kin, key), np.float64)
+        np.testing.assert_allclose(ours, ref[key], atol=pos_tol, rtol=0, err_msg=key)
+    for key in ("geom_xmat", "site_xmat"):
+        ours = np.asarray(getattr(kin, key), np.float64).reshape(ref[key].shape)
+        np.testing.assert_allclose(ours, ref[key], atol=rot_tol, rtol=0, err_msg=key)
+    assert _same_up_to_sign(np.asarray(kin.xquat, np.float64), ref["xquat"]).max() < rot_tol
+
+
+def test_world_body_and_single_call_equal_batched():
+    model = robots.inspire_hand()
+    qpos = jnp.asarray(_random_qpos(model, 3, seed=7))
+    batched = _batched_kinematics(model, qpos)
+    np.testing.assert_array_equal(np.asarray(batched.xpos[:, 0]), 0.0)
+    np.testing.assert_array_equal(np.asarray(batched.xquat[:, 0]), np.tile([1.0, 0, 0, 0], (3, 1)))
+    single = K.forward_kinematics(model, qpos[1])
+    np.testing.assert_allclose(np.asarray(single[0]), np.asarray(batched.xpos[1]), atol=1e-14)
+    np.testing.assert_allclose(np.asarray(single[1]), np.asarray(batched.xquat[1]), atol=1e-14)
+
+
+def _pk_chain(path):
+    import pytorch_kinematics as pk
+    import pytorch_kinematics.mjcf as pk_mjcf
+    import torch
+
+    # pytorch-kinematics 0.10 keys its joint-type map by enum; MuJoCo returns ints.
+    pk_mjcf.JOINT_TYPE_MAP = {int(k): v for k, v in pk_mjcf.JOINT_TYPE_MAP.items()}
+    default = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)  # its offsets are built in the default dtype
+    try:
+        return pk.build_chain_from_mjcf(Path(path).read_text()).to(dtype=torch.float64)
+    finally:
+        torch.set_default_dtype(default)
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_fk_matches_pytorch_kinematics(name):
+    """Body and site frames vs pytorch-kinematics's own MJCF reading of the same file (all joints fed)."""
+    import torch
+
+    model = MODELS[name]()
+    chain = _pk_chain(model.mjcf_path)
+    qpos = _random_qpos(model, NUM_CONFIGS, seed=11)
+    joint_order = [model.joint_id(n) for n in chain.get_joint_parameter_names()]
+    th = torch.as_tensor(qpos[:, [model.jnt_qposadr[j] for j in joint_order]])
+    frames = chain.forward_kinematics(th)
+    kin = _batched_kinematics(model, jnp.asarray(qpos))
+    xmat = np.asarray(kin.xmat)
+    for b, body in enumerate(model.body_names[1:], start=1):
+        T = frames[body].get_matrix().numpy()
+        np.testing.assert_allclose(np.asarray(kin.xpos[:, b]), T[:, :3, 3], atol=PK_TOL, err_msg=body)
+        np.testing.assert_allclose(xmat[:, b], T[:, :3, :3], atol=PK_TOL, err_msg=body)
+    for s, site in enumerate(model.site_names):
+        T = frames[site].get_matrix().numpy()
+        np.testing.assert_allclose(np.asarray(kin.site_xpos[:, s]), T[:, :3, 3], atol=PK_TOL, err_msg=site)
+        np.testing.assert_allclose(np.asarray(kin.site_xmat[:, s]), T[:, :3, :3], atol=PK_TOL, err_msg=site)
+
+
+def _tips(qpos):
+    return K.site_positions(robots.inspire_hand(), qpos, TIP_SITES).reshape(-1)
+
+
+_tip_jacobian = jax.jit(jax.jacrev(_tips))
+_tips_batched = jax.jit(jax.vmap(_tips))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fingertip_gradients_match_finite_differences(seed):
+    model = robots.inspire_hand()
+    qpos = _random_qpos(model, 1, seed=100 + seed)[0]
+    jac = np.asarray(_tip_jacobian(jnp.asarray(qpos)))  # (15, 12)
+    steps = np.eye(model.nq) * FD_STEP
+    plus = np.asarray(_tips_batched(jnp.asarray(qpos + steps)))
+    minus = np.asarray(_tips_batched(jnp.asarray(qpos - steps)))
+    fd = ((plus - minus) / (2 * FD_STEP)).T
+    np.testing.assert_allclose(jac, fd, atol=FD_TOL, rtol=0)
+    assert np.abs(jac).max() > 0.01  # fingertips do move with their joints
+
+
+def test_fingertip_jacobian_structure():
+    """Each fingertip depends on its own finger's joints only (a reference-free sanity check of the tree)."""
+    model = robots.inspire_hand()
+    jac = np.asarray(_tip_jacobian(jnp.asarray(_random_qpos(model, 1, seed=5)[0]))).reshape(5, 3, model.nq)
+    fingers = ("little", "ring", "middle", "index", "thumb")
+    for f, finger in enumerate(fingers):
+        own = [model.jnt_qposadr[j] for j, n in enumerate(model.jnt_names) if n.startswith(finger)]
+        other = np.setdiff1d(np.arange(model.nq), own)
+        assert np.abs(jac[f][:, other]).max() == 0.0
+        assert np.all(np.abs(jac[f][:, own]).max(axis=0) > 1e-3)
+
+
+def test_no_retrace_on_second_call():
+    traces = []
+
+    def fk(model, qpos):
+        traces.append(1)
+        return jax.vmap(K.forward_kinematics, in_axes=(None, 0))(model, qpos)
+
+    fk_jit = jax.jit(fk)
+    model = robots.inspire_hand()
+    a = _random_qpos(model, 4, seed=1)
+    fk_jit(model, jnp.asarray(a))
+    fk_jit(model, jnp.asarray(a + 0.01))
+    fk_jit(robots.inspire_hand(), jnp.asarray(a - 0.01))
+    assert len(traces) == 1
+
+
+def test_bad_qpos_is_rejected_with_a_clear_error():
+    model = robots.inspire_hand()
+    with pytest.raises(ValueError, match=r"qpos must have shape \(12,\)"):
+        K.forward_kinematics(model, jnp.zeros(11))
+    with pytest.raises(TypeError, match="floating"):
+        K.forward_kinematics(model, jnp.zeros(12, jnp.int32))
