@@ -266,3 +266,43 @@ def test_cloud_inputs_are_checked():
         objects.cloud_sdf_field(points[:5], normals[:5])
     with pytest.raises(InputError, match=r"\(n, 3\)"):
         objects.cloud_sdf_field(points, normals[:-1])
+
+
+# Fixed node counts: one grid shape for every object, so jitted queries compile once.
+FIXED_SHAPE = (24, 20, 28)
+
+
+def test_fixed_shape_fields_fit_and_share_one_compile():
+    query = jax.jit(sdf_query)
+    points = np.random.default_rng(6).uniform(-0.05, 0.05, size=(SAMPLES, 3))
+    sizes = []
+    for name in ("spam_can", "mug"):
+        obj = objects.get(name)
+        field = objects.sdf_field(obj, shape=FIXED_SHAPE, padding=PADDING)
+        assert field.values.shape == FIXED_SHAPE
+        lo, hi = _grid_box(field)
+        voxel = float(field.voxel)
+        margin = np.minimum(obj.mesh.bounds[0] - lo, hi - obj.mesh.bounds[1])  # (3,) grid beyond the mesh
+        assert np.all(margin >= max(PADDING, voxel) - 1e-6)
+        assert margin.min() == pytest.approx(max(PADDING, voxel), abs=1e-6)  # the smallest voxel that fits
+        values = np.asarray(field.values)
+        boundary = np.concatenate([values[[0, -1]].ravel(), values[:, [0, -1]].ravel(), values[:, :, [0, -1]].ravel()])
+        assert boundary.min() > 0.0
+        inside = np.all((points >= lo) & (points <= hi), axis=1)
+        exact = signed_distance(obj.mesh, points[inside])
+        assert np.abs(np.asarray(query(field, jnp.asarray(points)))[inside] - exact).max() < voxel
+        sizes.append(query._cache_size())
+    assert sizes[0] == sizes[1] == 1
+
+
+def test_fixed_shape_cloud_field_and_arguments():
+    points, normals = _sphere_cloud(np.array([0.0, 0.0, 0.04]), 0.04)
+    field = objects.cloud_sdf_field(points, normals, shape=20, padding=PADDING)
+    assert field.values.shape == (20, 20, 20)
+    assert np.abs(np.asarray(_query(field, jnp.asarray(points)))).max() < float(field.voxel)
+    with pytest.raises(InputError, match="either voxel or shape"):
+        objects.sdf_field(objects.get("apple"), voxel=0.004, shape=32)
+    with pytest.raises(InputError, match=">= 4 nodes"):
+        objects.cloud_sdf_field(points, normals, shape=(32, 32))
+    with pytest.raises(InputError, match=">= 4 nodes"):
+        objects.sdf_field(objects.get("apple"), shape=3)

@@ -12,6 +12,13 @@ positive inside; ours is negative inside.
 
 Cloud fields (``cloud_sdf_field``): see its docstring for how the open
 single-view cloud is closed.
+
+Fixed node counts: both builders take ``shape=(nx, ny, nz)`` (or one int for
+a cube) instead of ``voxel``; the voxel is then chosen so the grid, centred
+on the object, covers it plus at least ``padding`` and at least one voxel on
+every side. The grid shape is the array's shape, so every jitted function
+over a field compiles once per shape: fields of one shape serve all objects
+without recompiling (the voxel and origin are traced values).
 """
 
 from __future__ import annotations
@@ -41,6 +48,46 @@ def _grid(lo: np.ndarray, hi: np.ndarray, voxel: float, padding: float):
     origin = lo - padding
     counts = np.ceil((hi + padding - origin) / voxel).astype(int) + 1
     return origin, np.maximum(counts, 2)
+
+
+def _fixed_grid(lo: np.ndarray, hi: np.ndarray, shape: tuple, padding: float):
+    """Grid origin (3,), voxel and node counts (3,) = shape, centred on [lo, hi].
+
+    Per axis (n - 1) voxel >= extent + 2 max(padding, voxel): the voxel is the
+    largest of (extent + 2 padding) / (n - 1) and extent / (n - 3) over the axes.
+    """
+    counts = np.asarray(shape, dtype=int)
+    extent = np.maximum(hi - lo, 0.0)
+    voxel = float(np.max(np.maximum((extent + 2.0 * padding) / (counts - 1), extent / (counts - 3))))
+    if voxel <= 0.0:
+        raise InputError(f"a fixed-shape field needs an object of non-zero size or padding > 0; got padding={padding}")
+    origin = 0.5 * (lo + hi) - 0.5 * voxel * (counts - 1)
+    return origin, voxel, counts
+
+
+def _check_grid(voxel, padding: float, shape, builder: str):
+    """Validated (voxel or None, padding, shape tuple or None) of a builder's grid arguments."""
+    if shape is None:
+        voxel = DEFAULT_VOXEL if voxel is None else voxel
+        if not (np.isfinite(voxel) and voxel > 0.0 and np.isfinite(padding) and padding >= voxel):
+            raise InputError(f"{builder} needs voxel > 0 and padding >= voxel (m); got voxel={voxel}, padding={padding}")
+        return float(voxel), float(padding), None
+    if voxel is not None:
+        raise InputError(f"{builder}: pass either voxel or shape, not both (got voxel={voxel}, shape={shape})")
+    dims = (shape,) * 3 if isinstance(shape, (int, np.integer)) else tuple(shape)
+    if len(dims) != 3 or not all(isinstance(n, (int, np.integer)) and n >= 4 for n in dims):
+        raise InputError(f"{builder}: shape must be an int or 3 ints, each >= 4 nodes; got {shape!r}")
+    if not (np.isfinite(padding) and padding >= 0.0):
+        raise InputError(f"{builder} needs padding >= 0 (m); got {padding}")
+    return None, float(padding), tuple(int(n) for n in dims)
+
+
+def _layout(lo: np.ndarray, hi: np.ndarray, voxel, padding: float, shape):
+    """(origin (3,), voxel, counts (3,)) of a grid by voxel size or by fixed node counts."""
+    if shape is None:
+        origin, counts = _grid(lo, hi, voxel, padding)
+        return origin, voxel, counts
+    return _fixed_grid(lo, hi, shape, padding)
 
 
 def _nodes(origin: np.ndarray, counts: np.ndarray, voxel: float) -> np.ndarray:
@@ -116,21 +163,23 @@ def inside_parts(parts, points: np.ndarray) -> np.ndarray:
     return inside
 
 
-def sdf_field(obj, voxel: float = DEFAULT_VOXEL, padding: float = DEFAULT_PADDING) -> SDFField:
+def sdf_field(obj, voxel: float | None = None, padding: float = DEFAULT_PADDING,
+              shape: int | tuple[int, int, int] | None = None) -> SDFField:
     """Voxel SDF of ``obj.mesh`` in the object frame (an ``ObjectModel``), cached per geometry.
 
-    voxel: node spacing, m. padding: grid margin around the mesh bounds, m (the
-    out-of-grid bound of ``kernels.sdf`` takes over beyond it).
+    voxel: node spacing, m (default ``DEFAULT_VOXEL``). padding: grid margin
+    around the mesh bounds, m (the out-of-grid bound of ``kernels.sdf`` takes
+    over beyond it). shape: fixed node counts (nx, ny, nz) or one int, each
+    >= 4, instead of voxel (see the module docstring).
     """
-    if not (np.isfinite(voxel) and voxel > 0.0 and np.isfinite(padding) and padding >= voxel):
-        raise InputError(f"sdf_field needs voxel > 0 and padding >= voxel (m); got voxel={voxel}, padding={padding}")
-    return _mesh_field(obj.name, float(voxel), float(padding), obj.mesh, obj.parts)
+    voxel, padding, shape = _check_grid(voxel, padding, shape, "sdf_field")
+    return _mesh_field(obj.name, voxel, padding, obj.mesh, obj.parts, shape)
 
 
-def _mesh_field(name, voxel, padding, mesh, parts) -> SDFField:
-    key = (name, voxel, padding, _geometry_key(mesh))
+def _mesh_field(name, voxel, padding, mesh, parts, shape=None) -> SDFField:
+    key = (name, voxel, padding, shape, _geometry_key(mesh))
     if key not in _FIELDS:
-        origin, counts = _grid(mesh.bounds[0], mesh.bounds[1], voxel, padding)
+        origin, voxel, counts = _layout(mesh.bounds[0], mesh.bounds[1], voxel, padding, shape)
         nodes = _nodes(origin, counts, voxel)
         distance = unsigned_distance(mesh, nodes, voxel)
         inside = inside_parts(parts, nodes.reshape(-1, 3)).reshape(distance.shape)
@@ -195,14 +244,17 @@ def _closed_skin(points, normals, v, spacing, thickness):
     return skin, np.concatenate([normals, back_normals] + wall_normals)
 
 
-def cloud_sdf_field(points, normals, voxel: float = DEFAULT_VOXEL, padding: float = DEFAULT_PADDING,
-                    view_direction=None, thickness: float | None = None) -> SDFField:
+def cloud_sdf_field(points, normals, voxel: float | None = None, padding: float = DEFAULT_PADDING,
+                    view_direction=None, thickness: float | None = None,
+                    shape: int | tuple[int, int, int] | None = None) -> SDFField:
     """Voxel SDF of a single-view point cloud with normals, in the cloud's frame.
 
     points, normals: (n, 3) m and outward normals (toward the camera side);
     view_direction: (3,) camera -> scene (default: minus the mean normal).
     thickness: the object's assumed depth along the view ray, m (default: the
     cloud's smaller extent across the view ray, as for round objects).
+    voxel: node spacing, m (default ``DEFAULT_VOXEL``); or shape: fixed node
+    counts (nx, ny, nz) or one int, each >= 4 (see the module docstring).
 
     Closing the open cloud: the unseen back is assumed to mirror the seen front
     about a plane across the view ray at the depth of the deepest seen point
@@ -214,6 +266,7 @@ def cloud_sdf_field(points, normals, voxel: float = DEFAULT_VOXEL, padding: floa
     nearest skin points, ``sign(sum_j (q - p_j) . n_j / (|q - p_j| + s))``.
     Exact on the seen side up to the point spacing s; behind it, a prior.
     """
+    voxel, padding, shape = _check_grid(voxel, padding, shape, "cloud_sdf_field")
     points, normals = _check_cloud(points, normals)
     v = _view_direction(normals, view_direction)
     flip = (normals @ v) > 0.0  # normals of a single view face the camera
@@ -225,7 +278,7 @@ def cloud_sdf_field(points, normals, voxel: float = DEFAULT_VOXEL, padding: floa
         axes = np.linalg.svd(centred, full_matrices=False)[2][:2]  # the two in-view principal axes
         thickness = float(np.ptp(centred @ axes.T, axis=0).min())
     skin, skin_normals = _closed_skin(points, normals, v, max(spacing, 1e-6), thickness)
-    origin, counts = _grid(skin.min(axis=0), skin.max(axis=0), voxel, padding)
+    origin, voxel, counts = _layout(skin.min(axis=0), skin.max(axis=0), voxel, padding, shape)
     nodes = _nodes(origin, counts, voxel).reshape(-1, 3)
     distance, index = cKDTree(skin).query(nodes, k=_SIGN_VOTES)
     offset = nodes[:, None, :] - skin[index]  # (n, k, 3)
