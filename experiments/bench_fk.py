@@ -1,0 +1,225 @@
+"""Hand forward kinematics, all bodies, float32: ours vs pytorch-kinematics vs MuJoCo C.
+
+On the same random in-limit configurations of the Inspire hand (all 12
+joints), batch 1, 1024 and 65,536 by default:
+
+- ours: ``jit(vmap(forward_kinematics))`` (what a kernel user writes) and
+  ``jit(forward_kinematics_batch)`` (batch-innermost layout); float32.
+- pytorch-kinematics (CPU, its MJCF loader on the same file, float32).
+- MuJoCo C: ``mj_kinematics`` in a Python loop, one configuration per call
+  (float64, its only precision); the same loop split over a thread pool
+  (one ``MjData`` per thread); and ``mujoco.rollout`` (its C thread pool,
+  one ``mj_step`` per configuration with frame sensors on every body:
+  the only batched path MuJoCo 3.17 offers, and it runs the dynamics too).
+
+Throughput is configurations per second, best of several timed rounds
+(each round at least ``--min-time`` seconds). Our first call (trace,
+compile or persistent-cache load) and a separate lower+compile time are
+reported apart from the warm rate. Agreement: max |xpos - MuJoCo| in metres.
+
+    python -m experiments.bench_fk [--quick] [--json PATH] [--seed N] [--batches 1,1024,65536]
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import os
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from edgs_jax import enable_compilation_cache, robots
+from edgs_jax import kernels as K
+
+DEFAULT_BATCHES = (1, 1024, 65536)
+QUICK_BATCHES = (1, 256)
+
+
+def _best_rate(fn, n_configs: int, min_time: float, rounds: int) -> float:
+    """Configurations per second: best over rounds, each repeating fn for at least min_time."""
+    best = 0.0
+    for _ in range(rounds):
+        reps, start = 0, time.perf_counter()
+        while True:
+            fn()
+            reps += 1
+            elapsed = time.perf_counter() - start
+            if elapsed >= min_time:
+                break
+        best = max(best, reps * n_configs / elapsed)
+    return best
+
+
+def _ours(hand, qpos: np.ndarray, min_time: float, rounds: int) -> dict:
+    q = jnp.asarray(qpos, jnp.float32)
+    out = {}
+    variants = {
+        "ours_vmap": jax.jit(jax.vmap(K.forward_kinematics, in_axes=(None, 0))),
+        "ours_batch": jax.jit(K.forward_kinematics_batch),
+    }
+    for name, fn in variants.items():
+        start = time.perf_counter()
+        compiled = fn.lower(hand, q).compile()
+        compile_s = time.perf_counter() - start
+        start = time.perf_counter()
+        xpos, _ = jax.block_until_ready(fn(hand, q))  # first call through jit (cache hit after lower+compile)
+        first_s = time.perf_counter() - start
+        rate = _best_rate(lambda: jax.block_until_ready(compiled(hand, q)), len(qpos), min_time, rounds)
+        out[name] = {"configs_per_s": rate, "compile_s": compile_s, "first_call_s": first_s, "xpos": np.asarray(xpos)}
+    return out
+
+
+def _pytorch_kinematics(path: str, qpos: np.ndarray, joint_names: tuple, min_time: float, rounds: int) -> dict:
+    import pytorch_kinematics as pk
+    import pytorch_kinematics.mjcf as pk_mjcf
+    import torch
+
+    pk_mjcf.JOINT_TYPE_MAP = {int(k): v for k, v in pk_mjcf.JOINT_TYPE_MAP.items()}  # enum keys in 0.10
+    chain = pk.build_chain_from_mjcf(open(path).read()).to(dtype=torch.float32)
+    order = [joint_names.index(n) for n in chain.get_joint_parameter_names()]
+    th = torch.as_tensor(qpos[:, order], dtype=torch.float32)
+    with torch.no_grad():
+        chain.forward_kinematics(th)  # warm-up
+        rate = _best_rate(lambda: chain.forward_kinematics(th), len(qpos), min_time, rounds)
+    return {"configs_per_s": rate, "torch_threads": torch.get_num_threads()}
+
+
+def _mujoco_loop(m, qpos: np.ndarray, min_time: float, rounds: int) -> tuple[dict, np.ndarray]:
+    d = mujoco.MjData(m)
+    xpos = np.zeros((len(qpos), m.nbody, 3))
+
+    def run():
+        for i, q in enumerate(qpos):
+            d.qpos[:] = q
+            mujoco.mj_kinematics(m, d)
+            xpos[i] = d.xpos
+
+    run()
+    return {"configs_per_s": _best_rate(run, len(qpos), min_time, rounds)}, xpos
+
+
+def _mujoco_threads(m, qpos: np.ndarray, nthread: int, min_time: float, rounds: int) -> dict:
+    datas = [mujoco.MjData(m) for _ in range(nthread)]
+    chunks = np.array_split(np.arange(len(qpos)), nthread)
+    xpos = np.zeros((len(qpos), m.nbody, 3))
+
+    def work(k):
+        d = datas[k]
+        for i in chunks[k]:
+            d.qpos[:] = qpos[i]
+            mujoco.mj_kinematics(m, d)
+            xpos[i] = d.xpos
+
+    with concurrent.futures.ThreadPoolExecutor(nthread) as pool:
+        def run():
+            list(pool.map(work, range(nthread)))
+
+        run()
+        rate = _best_rate(run, len(qpos), min_time, rounds)
+    return {"configs_per_s": rate, "nthread": nthread}
+
+
+def _sensor_model(path: str) -> mujoco.MjModel:
+    """The hand with framepos/framequat sensors on every body; dynamics pared down (no gravity, contacts)."""
+    spec = mujoco.MjSpec.from_file(path)
+    for body in spec.bodies[1:]:
+        spec.add_sensor(type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_XBODY, objname=body.name)
+        spec.add_sensor(type=mujoco.mjtSensor.mjSENS_FRAMEQUAT, objtype=mujoco.mjtObj.mjOBJ_XBODY, objname=body.name)
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_GRAVITY
+                                    | mujoco.mjtDisableBit.mjDSBL_EQUALITY | mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+    return spec.compile()
+
+
+def _mujoco_rollout(path: str, qpos: np.ndarray, nthread: int, min_time: float, rounds: int) -> tuple[dict, np.ndarray]:
+    from mujoco import rollout
+
+    m = _sensor_model(path)
+    datas = [mujoco.MjData(m) for _ in range(nthread)]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.zeros((len(qpos), mujoco.mj_stateSize(m, spec)))
+    state[:, 1 : 1 + m.nq] = qpos  # [time, qpos, qvel, act, ...]
+    control = np.zeros((len(qpos), 1, m.nu))
+    out = {}
+
+    def run():
+        out["state"], out["sensordata"] = rollout.rollout(m, datas, state, control, nstep=1, persistent_pool=True)
+
+    run()
+    rate = _best_rate(run, len(qpos), min_time, rounds)
+    rollout.shutdown_persistent_pool()
+    sensors = out["sensordata"][:, 0].reshape(len(qpos), m.nbody - 1, 7)
+    return {"configs_per_s": rate, "nthread": nthread}, sensors[:, :, :3]
+
+
+def run_batch(hand, m, qpos: np.ndarray, args) -> dict:
+    n = len(qpos)
+    rounds = 3 if args.quick else 5
+    row = {"batch": n}
+    row.update(_ours(hand, qpos, args.min_time, rounds))
+    row["pytorch_kinematics"] = _pytorch_kinematics(hand.mjcf_path, qpos, hand.jnt_names, args.min_time, rounds)
+    row["mujoco_loop"], ref = _mujoco_loop(m, qpos, args.min_time, rounds)
+    nthread = os.cpu_count() or 1
+    row["mujoco_threads"] = _mujoco_threads(m, qpos, nthread, args.min_time, rounds)
+    row["mujoco_rollout"], sensor_xpos = _mujoco_rollout(hand.mjcf_path, qpos, nthread, args.min_time, rounds)
+    for name in ("ours_vmap", "ours_batch"):
+        row[name]["max_abs_err_m"] = float(np.abs(row[name].pop("xpos") - ref).max())
+    row["mujoco_rollout"]["max_abs_err_m"] = float(np.abs(sensor_xpos - ref[:, 1:]).max())
+    return row
+
+
+def _print_table(rows: list[dict]) -> None:
+    others = ("pytorch_kinematics", "mujoco_loop", "mujoco_threads", "mujoco_rollout")
+    print(f"{'batch':>7} {'method':<20} {'configs/s':>12} {'ours_vmap /':>12} {'ours_batch /':>13}")
+    for row in rows:
+        v, b = row["ours_vmap"]["configs_per_s"], row["ours_batch"]["configs_per_s"]
+        for name in ("ours_vmap", "ours_batch") + others:
+            rate = row[name]["configs_per_s"]
+            print(f"{row['batch']:>7} {name:<20} {rate:>12.4g} {v / rate:>11.2f}x {b / rate:>12.2f}x")
+        for name in ("ours_vmap", "ours_batch"):
+            r = row[name]
+            print(f"{'':>7} {name} compile {r['compile_s']:.2f} s, first call {r['first_call_s'] * 1e3:.1f} ms, "
+                  f"max |xpos - MuJoCo| {r['max_abs_err_m']:.2e} m")
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="tiny sizes (smoke test)")
+    parser.add_argument("--json", help="write the result as JSON to this path")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--batches", help="comma-separated batch sizes (default 1,1024,65536)")
+    parser.add_argument("--min-time", type=float, default=None, help="seconds per timed round")
+    args = parser.parse_args(argv)
+    args.min_time = args.min_time if args.min_time is not None else (0.05 if args.quick else 0.3)
+    batches = tuple(int(b) for b in args.batches.split(",")) if args.batches else (QUICK_BATCHES if args.quick else DEFAULT_BATCHES)
+    enable_compilation_cache()
+
+    hand = robots.inspire_hand()
+    m = mujoco.MjModel.from_xml_path(hand.mjcf_path)
+    lo, hi = m.jnt_range.T
+    qpos_all = np.random.default_rng(args.seed).uniform(lo, hi, size=(max(batches), m.nq))
+    rows = []
+    for n in batches:
+        rows.append(run_batch(hand, m, qpos_all[:n], args))
+        print(f"batch {n}: done", flush=True)
+    _print_table(rows)
+    result = {
+        "bench": "fk", "model": "inspire_right", "nbody": m.nbody, "dtype": "float32", "seed": args.seed,
+        "cpu_count": os.cpu_count(), "platform": platform.platform(), "jax": jax.__version__,
+        "mujoco": mujoco.__version__, "rows": rows,
+    }  # fmt: skip
+    line = json.dumps(result)
+    print(line)
+    if args.json:
+        with open(args.json, "w") as f:
+            f.write(line + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    main()
