@@ -23,7 +23,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from edgs_kernels.ur5 import UR5_DH, URDH, matmul4, ur5_fk_frames
+from edgs_kernels.ur5 import UR5_DH, URDH, matmul4, safe_sqrt, ur5_fk_frames
 
 # Clearance reported when a capsule has no valid point to measure against (m).
 NO_POINT_CLEARANCE = 1e3
@@ -121,10 +121,6 @@ def _segment_point_sq_distance(a: jnp.ndarray, b: jnp.ndarray, p: jnp.ndarray) -
     return jnp.sum(diff * diff, axis=-1)
 
 
-def _safe_sqrt(x: jnp.ndarray) -> jnp.ndarray:
-    return jnp.where(x > 0.0, jnp.sqrt(jnp.where(x > 0.0, x, 1.0)), 0.0)
-
-
 def points_clearance(a: jnp.ndarray, b: jnp.ndarray, radius: jnp.ndarray, points: jnp.ndarray, points_valid: jnp.ndarray) -> jnp.ndarray:
     """Clearance (G,) m of each capsule to the nearest valid point.
 
@@ -137,7 +133,7 @@ def points_clearance(a: jnp.ndarray, b: jnp.ndarray, radius: jnp.ndarray, points
     d2 = jnp.where(points_valid[None, :], _segment_point_sq_distance(a, b, points), jnp.inf)
     d2_min = jnp.min(d2, axis=-1)
     far = ~jnp.isfinite(d2_min)
-    return jnp.where(far, NO_POINT_CLEARANCE, _safe_sqrt(jnp.where(far, 1.0, d2_min)) - radius)
+    return jnp.where(far, NO_POINT_CLEARANCE, safe_sqrt(jnp.where(far, 1.0, d2_min)) - radius)
 
 
 def clearance_from_frames(

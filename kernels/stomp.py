@@ -54,7 +54,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from edgs_kernels.arm_collision import ArmCapsules, clearance_from_frames, frames_to_world
-from edgs_kernels.ur5 import UR5_DH, UR5_Q_LOWER, UR5_Q_UPPER, URDH, ur5_fk, ur5_fk_frames
+from edgs_kernels.ur5 import UR5_DH, UR5_Q_LOWER, UR5_Q_UPPER, URDH, safe_sqrt, ur5_fk, ur5_fk_frames
 
 
 class StompConfig(NamedTuple):
@@ -117,8 +117,7 @@ class StompResult(NamedTuple):
 def motion_cost(trajectory: jnp.ndarray) -> jnp.ndarray:
     """The paper's A_best criterion sqrt(sum_k |q_{k+1} - q_k|^2), rad; trajectory (T, 6)."""
     dq = jnp.diff(trajectory, axis=0)
-    sq = jnp.sum(dq * dq)
-    return jnp.where(sq > 0.0, jnp.sqrt(jnp.where(sq > 0.0, sq, 1.0)), 0.0)
+    return safe_sqrt(jnp.sum(dq * dq))
 
 
 def straight_line(q_start: jnp.ndarray, q_goal: jnp.ndarray, num_timesteps: int) -> jnp.ndarray:

@@ -115,16 +115,31 @@ def ur5_fk(q: jnp.ndarray, dh: URDH = UR5_DH) -> jnp.ndarray:
     return out
 
 
+# The safe functions below never let a fallback value stand in for a real
+# one: XLA may recompute a predicate and its operand in different fusions
+# with different rounding, so ``where(p, f(where(p, x, 1)), 0)`` can pair a
+# true outer ``p`` with the inner fallback. Their fallbacks are the clamped
+# values themselves, so a disagreement changes results by rounding only.
+
+
+def safe_sqrt(y: jnp.ndarray) -> jnp.ndarray:
+    """sqrt(max(y, 0)) with a finite gradient everywhere (zero at y <= 0)."""
+    floor = float(jnp.finfo(y.dtype).eps) ** 2
+    return jnp.where(y > 0.0, jnp.sqrt(jnp.maximum(y, floor)), 0.0)
+
+
+def _unit_sqrt(x: jnp.ndarray) -> jnp.ndarray:
+    """sqrt(max(1 - x^2, 0)), gradient-safe at |x| >= 1."""
+    return safe_sqrt(1.0 - x * x)
+
+
 def _safe_arccos(x: jnp.ndarray, tol: float) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """(arccos(clip(x)), |x| <= 1 + tol); finite value and gradient everywhere."""
-    inside = jnp.abs(x) < 1.0
-    x_in = jnp.where(inside, x, 0.0)
-    edge = jnp.where(x > 0, 0.0, math.pi)
-    return jnp.where(inside, jnp.arccos(x_in), edge), jnp.abs(x) <= 1.0 + tol
+    """(arccos(clip(x, -1, 1)), |x| <= 1 + tol); finite value and gradient everywhere."""
+    return jnp.arctan2(_unit_sqrt(x), x), jnp.abs(x) <= 1.0 + tol
 
 
 def _safe_atan2(y: jnp.ndarray, x: jnp.ndarray, ok: jnp.ndarray) -> jnp.ndarray:
-    """atan2(y, x) where ``ok``, else 0; gradient finite at (0, 0)."""
+    """atan2(y, x) where ``ok`` (set it where (x, y) is not ~0), else 0; gradient finite at (0, 0)."""
     return jnp.where(ok, jnp.arctan2(jnp.where(ok, y, 0.0), jnp.where(ok, x, 1.0)), 0.0)
 
 
@@ -181,12 +196,6 @@ def _singular_q6(T: jnp.ndarray, dh: URDH, p5: jnp.ndarray, s1: jnp.ndarray, c1:
     return phi0 + psi
 
 
-def _unit_sqrt(x: jnp.ndarray) -> jnp.ndarray:
-    """sqrt(max(1 - x^2, 0)), gradient-safe at |x| >= 1."""
-    y = 1.0 - x * x
-    return jnp.where(y > 0.0, jnp.sqrt(jnp.where(y > 0.0, y, 1.0)), 0.0)
-
-
 def _shoulder(T: jnp.ndarray, dh: URDH, tol: float):
     """Shoulder pan for the 2 shoulder branches: (q1, s1, c1, ok) each (2,), and p5 (3,).
 
@@ -216,15 +225,15 @@ def _wrist(T: jnp.ndarray, dh: URDH, s1, c1, p5, q6_ref: jnp.ndarray):
     R = T[:3, :3]
     u0, u1, u2 = (R[0, j] * s1 - R[1, j] * c1 for j in range(3))  # (2,) each
     s5_sq = u0**2 + u1**2
-    s5_abs = jnp.where(s5_sq > 0.0, jnp.sqrt(jnp.where(s5_sq > 0.0, s5_sq, 1.0)), 0.0)
-    singular = s5_abs < 1e-2 * math.sqrt(float(jnp.finfo(T.dtype).eps))
-    q6_sing = _singular_q6(T, dh, p5, s1, c1, q6_ref)  # (2,)
+    s5_abs = safe_sqrt(s5_sq)
+    singular = (s5_abs < 1e-2 * math.sqrt(float(jnp.finfo(T.dtype).eps)))[:, None]
+    q6_sing = _singular_q6(T, dh, p5, s1, c1, q6_ref)[:, None]  # (2, 1)
     w = jnp.array([1.0, -1.0], T.dtype)[None, :]  # wrist sign, (1, 2)
     s5, c5 = w * s5_abs[:, None], jnp.broadcast_to(u2[:, None], (2, 2))
-    inv = (1.0 / jnp.where(singular, 1.0, s5_abs))[:, None]
-    s6 = jnp.where(singular[:, None], jnp.sin(q6_sing)[:, None], -w * u1[:, None] * inv)
-    c6 = jnp.where(singular[:, None], jnp.cos(q6_sing)[:, None], w * u0[:, None] * inv)
-    q6 = jnp.where(singular[:, None], q6_sing[:, None], jnp.arctan2(s6, c6))
+    inv = (1.0 / jnp.maximum(s5_abs, float(jnp.finfo(T.dtype).tiny) ** 0.5))[:, None]
+    s6 = jnp.where(singular, jnp.sin(q6_sing), -w * u1[:, None] * inv)
+    c6 = jnp.where(singular, jnp.cos(q6_sing), w * u0[:, None] * inv)
+    q6 = jnp.where(singular, q6_sing, _safe_atan2(s6, c6, (s5_sq > 0.0)[:, None]))
     return jnp.arctan2(s5, c5), s5, c5, q6, s6, c6
 
 

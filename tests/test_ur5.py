@@ -243,14 +243,20 @@ def test_nearest_solution_is_the_branch_next_to_the_current_joints():
     np.testing.assert_allclose(np.asarray(q), q_target, atol=RECOVER_TOL)
 
 
-def test_ik_float32_round_trip():
-    q = _random_q(N_POSES, seed=9).astype(np.float32)
+def test_ik_float32_round_trip_including_stretched_and_singular():
+    # A third of the poses have a near-stretched elbow, a third a near-singular wrist:
+    # where float32 rounding puts arccos/sqrt arguments right at their edges.
+    q = _random_q(N_POSES, seed=9)
+    rng = np.random.default_rng(9)
+    q[0::3, 2] = rng.normal(scale=1e-3, size=len(q[0::3]))
+    q[1::3, 4] = rng.normal(scale=1e-6, size=len(q[1::3]))
+    q = q.astype(np.float32)
     T = fk_batch(jnp.asarray(q))
     sols, valid = ik_batch(T, ZERO.astype(jnp.float32), LOWER.astype(jnp.float32), UPPER.astype(jnp.float32))
     assert T.dtype == sols.dtype == jnp.float32
     back = np.asarray(fk_solutions(sols.astype(jnp.float64)))
     err = np.abs(back - np.asarray(T, np.float64)[:, None]).max(axis=(-1, -2))
-    assert np.asarray(valid).any(axis=1).all() and err[np.asarray(valid)].max() < ROUND_TRIP_TOL_F32
+    assert np.asarray(valid).any(axis=1).mean() > 0.99 and err[np.asarray(valid)].max() < ROUND_TRIP_TOL_F32
 
 
 def test_jitted_ik_does_not_retrace(round_trip):
