@@ -21,7 +21,7 @@ from edgs_kernels.kinematics import (
     forward_kinematics,
     forward_kinematics_batch,
     geom_frames,
-    kinematics,
+    frames,
     site_frames,
     site_positions,
 )
@@ -66,7 +66,7 @@ __all__ = [
     "Kinematics",
     "forward_kinematics",
     "forward_kinematics_batch",
-    "kinematics",
+    "frames",
     "geom_frames",
     "site_frames",
     "site_positions",

@@ -52,23 +52,41 @@ def forward_kinematics(model: KinematicTree, qpos: jax.Array) -> tuple[jax.Array
     m for slides; free joints pos (3) + quat (4); ball joints quat (4)).
     Returns ``(xpos (nbody, 3), xquat (nbody, 4))`` in the world frame,
     equal to MuJoCo's ``data.xpos`` / ``data.xquat`` after ``mj_kinematics``.
+    Under ``vmap`` of tens of thousands of configurations, chunk the batch
+    (``lax.map(..., batch_size=4096)``) or use ``forward_kinematics_batch``.
     """
     qpos = _check_qpos(model, qpos, batched=False)
     frames = _body_frames(model, qpos)  # (nbody, 7)
     return frames[:, :3], frames[:, 3:]
 
 
-def forward_kinematics_batch(model: KinematicTree, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
+def forward_kinematics_batch(model: KinematicTree, qpos: jax.Array, chunk: int = 4096) -> tuple[jax.Array, jax.Array]:
     """``forward_kinematics`` of a batch, laid out for speed.
 
     qpos: (n, nq), a leading batch axis. Returns ``(xpos (n, nbody, 3),
-    xquat (n, nbody, 4))``, equal to ``jax.vmap(forward_kinematics)``; the
-    work runs with the batch as the innermost (contiguous) axis, which
-    vectorises better than vmap's batch-outermost layout.
+    xquat (n, nbody, 4))``, equal to ``jax.vmap(forward_kinematics)``. The
+    work runs with the batch as the innermost, contiguous axis, ``chunk``
+    configurations at a time (a static int; chunks stay in cache), which
+    is faster than vmap's batch-outermost layout for large n.
     """
     qpos = _check_qpos(model, qpos, batched=True)
-    frames = _body_frames(model, qpos.T)  # (nbody, 7, n)
-    frames = jnp.moveaxis(frames, -1, 0)  # (n, nbody, 7)
+    n = qpos.shape[0]
+    if n <= chunk:
+        return _split_frames(_chunk_frames(model, qpos))
+    full = (n // chunk) * chunk
+    blocks = jax.lax.map(lambda q: _chunk_frames(model, q), qpos[:full].reshape(n // chunk, chunk, model.nq))
+    frames = blocks.reshape((full,) + blocks.shape[2:])
+    if full < n:
+        frames = jnp.concatenate([frames, _chunk_frames(model, qpos[full:])])
+    return _split_frames(frames)
+
+
+def _chunk_frames(model: KinematicTree, qpos: jax.Array) -> jax.Array:
+    """(n, nbody, 7) frames of qpos (n, nq), computed batch-innermost."""
+    return jnp.moveaxis(_body_frames(model, qpos.T), -1, 0)
+
+
+def _split_frames(frames: jax.Array) -> tuple[jax.Array, jax.Array]:
     return frames[..., :3], frames[..., 3:]
 
 
@@ -251,7 +269,7 @@ def _attached_frames(bodyid, local_pos, local_quat, xpos, xquat):
     return world_pos, quat_to_mat(world_quat)
 
 
-def kinematics(model: KinematicTree, qpos: jax.Array) -> Kinematics:
+def frames(model: KinematicTree, qpos: jax.Array) -> Kinematics:
     """Every frame of one configuration: bodies, geoms and sites (see ``Kinematics``).
 
     qpos: (nq,). Same conventions as ``forward_kinematics``.

@@ -24,7 +24,10 @@ NUM_CONFIGS = 24
 TIP_SITES = ("little_tip", "ring_tip", "middle_tip", "index_tip", "thumb_tip")
 MODELS = {"hand": robots.inspire_hand, "ur5": robots.ur5, "ur5_hand": robots.ur5_with_hand}
 
-_batched_kinematics = jax.jit(jax.vmap(K.kinematics, in_axes=(None, 0)))
+# Compiled once per model and dtype, shared by the tests below (shapes (NUM_CONFIGS, nq)).
+_batched_frames = jax.jit(jax.vmap(K.frames, in_axes=(None, 0)))  # float64: every frame
+_batched_fk = jax.jit(jax.vmap(K.forward_kinematics, in_axes=(None, 0)))  # float32: bodies
+_fk_batch = jax.jit(K.forward_kinematics_batch, static_argnames="chunk")
 
 
 def _random_qpos(model, n, seed):
@@ -52,32 +55,41 @@ def _same_up_to_sign(q_ours, q_ref):
 
 
 @pytest.mark.parametrize("name", sorted(MODELS))
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_fk_matches_mujoco(name, dtype):
+def test_fk_matches_mujoco_float64(name):
     model = MODELS[name]()
     qpos = _random_qpos(model, NUM_CONFIGS, seed=sorted(MODELS).index(name))
     ref = _mujoco_frames(model.mjcf_path, qpos)
-    kin = _batched_kinematics(model, jnp.asarray(qpos, dtype))
-    assert kin.xpos.dtype == dtype and kin.xpos.shape == ref["xpos"].shape
-    pos_tol, rot_tol = (POS_TOL_F64, ROT_TOL_F64) if dtype == np.float64 else (POS_TOL_F32, ROT_TOL_F32)
+    kin = _batched_frames(model, jnp.asarray(qpos))
+    assert kin.xpos.dtype == np.float64 and kin.xpos.shape == ref["xpos"].shape
     for key in ("xpos", "geom_xpos", "site_xpos"):
-        ours = np.asarray(getattr(kin, key), np.float64)
-        np.testing.assert_allclose(ours, ref[key], atol=pos_tol, rtol=0, err_msg=key)
+        np.testing.assert_allclose(np.asarray(getattr(kin, key)), ref[key], atol=POS_TOL_F64, rtol=0, err_msg=key)
     for key in ("geom_xmat", "site_xmat"):
-        ours = np.asarray(getattr(kin, key), np.float64).reshape(ref[key].shape)
-        np.testing.assert_allclose(ours, ref[key], atol=rot_tol, rtol=0, err_msg=key)
-    assert _same_up_to_sign(np.asarray(kin.xquat, np.float64), ref["xquat"]).max() < rot_tol
+        ours = np.asarray(getattr(kin, key)).reshape(ref[key].shape)
+        np.testing.assert_allclose(ours, ref[key], atol=ROT_TOL_F64, rtol=0, err_msg=key)
+    assert _same_up_to_sign(np.asarray(kin.xquat), ref["xquat"]).max() < ROT_TOL_F64
+    np.testing.assert_array_equal(np.asarray(kin.xpos[:, 0]), 0.0)  # the world body
+    np.testing.assert_array_equal(np.asarray(kin.xquat[:, 0]), np.tile([1.0, 0, 0, 0], (NUM_CONFIGS, 1)))
 
 
-def test_world_body_and_single_call_equal_batched():
-    model = robots.inspire_hand()
-    qpos = jnp.asarray(_random_qpos(model, 3, seed=7))
-    batched = _batched_kinematics(model, qpos)
-    np.testing.assert_array_equal(np.asarray(batched.xpos[:, 0]), 0.0)
-    np.testing.assert_array_equal(np.asarray(batched.xquat[:, 0]), np.tile([1.0, 0, 0, 0], (3, 1)))
-    single = K.forward_kinematics(model, qpos[1])
-    np.testing.assert_allclose(np.asarray(single[0]), np.asarray(batched.xpos[1]), atol=1e-14)
-    np.testing.assert_allclose(np.asarray(single[1]), np.asarray(batched.xquat[1]), atol=1e-14)
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_fk_matches_mujoco_float32(name):
+    model = MODELS[name]()
+    qpos = _random_qpos(model, NUM_CONFIGS, seed=sorted(MODELS).index(name))
+    ref = _mujoco_frames(model.mjcf_path, qpos)
+    xpos, xquat = _batched_fk(model, jnp.asarray(qpos, jnp.float32))
+    assert xpos.dtype == np.float32 and xquat.dtype == np.float32
+    np.testing.assert_allclose(np.asarray(xpos, np.float64), ref["xpos"], atol=POS_TOL_F32, rtol=0)
+    assert _same_up_to_sign(np.asarray(xquat, np.float64), ref["xquat"]).max() < ROT_TOL_F32
+
+
+def test_batch_layout_equals_vmap():
+    """forward_kinematics_batch (chunks of 7 with a remainder of 3) == vmap(forward_kinematics)."""
+    model = robots.ur5_with_hand()
+    qpos = jnp.asarray(_random_qpos(model, NUM_CONFIGS, seed=sorted(MODELS).index("ur5_hand")))
+    kin = _batched_frames(model, qpos)
+    xpos, xquat = _fk_batch(model, qpos, chunk=7)
+    np.testing.assert_allclose(np.asarray(xpos), np.asarray(kin.xpos), atol=1e-14)
+    np.testing.assert_allclose(np.asarray(xquat), np.asarray(kin.xquat), atol=1e-14)
 
 
 def _pk_chain(path):
@@ -106,7 +118,7 @@ def test_fk_matches_pytorch_kinematics(name):
     joint_order = [model.joint_id(n) for n in chain.get_joint_parameter_names()]
     th = torch.as_tensor(qpos[:, [model.jnt_qposadr[j] for j in joint_order]])
     frames = chain.forward_kinematics(th)
-    kin = _batched_kinematics(model, jnp.asarray(qpos))
+    kin = _batched_frames(model, jnp.asarray(qpos))
     xmat = np.asarray(kin.xmat)
     for b, body in enumerate(model.body_names[1:], start=1):
         T = frames[body].get_matrix().numpy()
@@ -123,17 +135,18 @@ def _tips(qpos):
 
 
 _tip_jacobian = jax.jit(jax.jacrev(_tips))
-_tips_batched = jax.jit(jax.vmap(_tips))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_fingertip_gradients_match_finite_differences(seed):
     model = robots.inspire_hand()
+    tips = [model.site_id(n) for n in TIP_SITES]
     qpos = _random_qpos(model, 1, seed=100 + seed)[0]
     jac = np.asarray(_tip_jacobian(jnp.asarray(qpos)))  # (15, 12)
     steps = np.eye(model.nq) * FD_STEP
-    plus = np.asarray(_tips_batched(jnp.asarray(qpos + steps)))
-    minus = np.asarray(_tips_batched(jnp.asarray(qpos - steps)))
+    assert 2 * model.nq == NUM_CONFIGS  # +- steps share the compiled batch
+    sites = np.asarray(_batched_frames(model, jnp.asarray(np.concatenate([qpos + steps, qpos - steps]))).site_xpos)
+    plus, minus = sites[: model.nq, tips].reshape(model.nq, -1), sites[model.nq :, tips].reshape(model.nq, -1)
     fd = ((plus - minus) / (2 * FD_STEP)).T
     np.testing.assert_allclose(jac, fd, atol=FD_TOL, rtol=0)
     assert np.abs(jac).max() > 0.01  # fingertips do move with their joints
@@ -151,19 +164,21 @@ def test_fingertip_jacobian_structure():
         assert np.all(np.abs(jac[f][:, own]).max(axis=0) > 1e-3)
 
 
-def test_no_retrace_on_second_call():
+def test_single_call_does_not_retrace_and_equals_batched():
     traces = []
 
     def fk(model, qpos):
         traces.append(1)
-        return jax.vmap(K.forward_kinematics, in_axes=(None, 0))(model, qpos)
+        return K.forward_kinematics(model, qpos)
 
     fk_jit = jax.jit(fk)
     model = robots.inspire_hand()
-    a = _random_qpos(model, 4, seed=1)
-    fk_jit(model, jnp.asarray(a))
-    fk_jit(model, jnp.asarray(a + 0.01))
-    fk_jit(robots.inspire_hand(), jnp.asarray(a - 0.01))
+    qpos = _random_qpos(model, NUM_CONFIGS, seed=0)
+    batched = _batched_frames(model, jnp.asarray(qpos))
+    for i in range(3):
+        xpos, xquat = fk_jit(model if i < 2 else robots.inspire_hand(), jnp.asarray(qpos[i]))
+        np.testing.assert_allclose(np.asarray(xpos), np.asarray(batched.xpos[i]), atol=1e-14)
+        np.testing.assert_allclose(np.asarray(xquat), np.asarray(batched.xquat[i]), atol=1e-14)
     assert len(traces) == 1
 
 
