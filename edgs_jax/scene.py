@@ -273,8 +273,9 @@ class BuiltScene:
             mujoco.mj_step(self.model, self.data)
         mujoco.mj_forward(self.model, self.data)
         poses = self.object_poses()
-        placements = tuple(replace(p, pos=tuple(map(float, q[:3])), quat=tuple(map(float, q[3:] / np.linalg.norm(q[3:]))))
-                           for p, q in zip(self.scene.objects, poses))
+        placements = tuple(
+            replace(p, pos=tuple(map(float, q[:3])), quat=tuple(map(float, q[3:] / np.linalg.norm(q[3:]))))
+            for p, q in zip(self.scene.objects, poses))
         return replace(self.scene, objects=placements)
 
     def max_object_speed(self) -> float:
@@ -286,7 +287,7 @@ class BuiltScene:
 
 
 def build_scene(scene: Scene, catalog: Catalog | None = None) -> BuiltScene:
-    """Compiles ``scene`` into a MuJoCo model (objects resolved through ``catalog``, default ``edgs_jax.objects.get``)."""
+    """Compiles ``scene`` into a MuJoCo model; objects come from ``catalog`` (default ``edgs_jax.objects.get``)."""
     catalog = catalog or _default_catalog
     spec = mujoco.MjSpec()
     spec.modelname = "edgs_table_scene"
@@ -433,7 +434,8 @@ class SceneRenderer:
                 self._gl = mujoco.Renderer(built.model, height=cam.height, width=cam.width)
             except Exception as err:  # no display / EGL / OSMesa: any GL failure
                 if backend == "gl":
-                    raise ModelError(f"no GL context for rendering ({err}); set MUJOCO_GL=egl or use backend='raycast'") from err
+                    raise ModelError(f"no GL context for rendering ({err}); set MUJOCO_GL=egl "
+                                     "or use backend='raycast'") from err
         self.backend = "gl" if self._gl is not None else "raycast"
 
     def __enter__(self):

@@ -19,6 +19,7 @@ from edgs_jax.errors import ClarificationNeeded, InputError, ServiceError
 from edgs_jax.perception import GeometricSegmenter, Observation, OracleSegmenter
 from edgs_jax.rere import (
     LiteralGrounder,
+    RuleEnricher,
     VLMEnricher,
     calibrate,
     describe_segments,
@@ -117,6 +118,18 @@ def test_attributes_of_known_objects(world):
     assert segs[0].region[0] == "left" and segs[1].region[0] == "right" and segs[2].region[1] == "front"
 
 
+def test_parts_of_one_object_are_joined(world, model):
+    """The segmenter splits the glass (near wall / far inner wall) and the mugs (handles); recognition joins them."""
+    obs, _ = world
+    masks = GeometricSegmenter().segment(obs)
+    segs = describe_segments(obs, masks, model)
+    assert len(segs) == len(LAYOUT) <= len(masks)
+    for k, (name, _, _) in enumerate(LAYOUT):
+        gt = obs.gt_mask(k + 1)
+        best = max(segs, key=lambda a: (a.mask & gt).sum())
+        assert (best.mask & gt).sum() / (best.mask | gt).sum() > MASK_IOU and best.instance == name
+
+
 def test_describe_segments_rejects_bad_masks(world, model):
     obs, _ = world
     with pytest.raises(InputError, match="empty"):
@@ -174,8 +187,8 @@ def test_unmatched_requests_ask(world, model, text, said):
 def test_t_final_names_only_what_distinguishes(world, model):
     r = ask(world, model, "the mug on the left")
     assert r.enriched.startswith("the red") and "mug" in r.enriched
-    r_ins = enrich("the yellow thing", world[0], model=model, segments=world[1],
-                   enricher=__import__("edgs_jax.rere", fromlist=["RuleEnricher"]).RuleEnricher(model.entries, dims=("instance",)))
+    instance_only = RuleEnricher(model.entries, dims=("instance",))
+    r_ins = enrich("the yellow thing", world[0], model=model, segments=world[1], enricher=instance_only)
     assert r_ins.enriched == "the yellow banana"  # the user's colour is carried, the instance added
 
 
@@ -202,9 +215,10 @@ def test_external_text_segmenter_gives_the_mask(world, model):
 
 def test_literal_grounder(world, model):
     _, segs = world
-    category_only = LiteralGrounder(model.entries, dims=("instance",), seed=0)
-    picks = {category_only.ground("the red mug", segs) for _ in range(20)}
+    picks = {LiteralGrounder(model.entries, dims=("instance",), seed=k).ground("the red mug", segs) for k in range(20)}
     assert picks == {0, 1}  # it cannot read the colour: it guesses between the mugs
+    same = LiteralGrounder(model.entries, dims=("instance",), seed=3)
+    assert len({same.ground("the red mug", segs) for _ in range(5)}) == 1  # a guess is reproducible
     full = LiteralGrounder(model.entries, seed=0)
     assert full.ground("the red mug", segs) == 0
     assert full.ground("the mug on the right", segs) == 1
@@ -239,7 +253,7 @@ def _synthetic_frame():
         mask = np.zeros((48, 64), bool)
         mask[box] = True
         f = SegmentFeatures(int(mask.sum()), np.array([*xy, 0.04]), 0.08, (0.12, 0.09), np.array([1.0, 0]), 0.8,
-                            0.8, 0.3, np.zeros(3), np.full(3, 1 / 3), 0.8, 0.0)
+                            0.8, 0.3, 0.4, np.zeros(3), np.full(3, 1 / 3), 0.8, 0.0)
         segs.append(SegmentAttributes(k, mask, f, {name: 1.0}, {color: 1.0}, {"cylindrical": 1.0}, {"plastic": 1.0}))
     return obs, segs
 
@@ -259,7 +273,8 @@ def test_vlm_client_on_recorded_pairs(name):
     pair = json.loads((FIXTURES / name).read_text())
     obs, segs = _synthetic_frame()
     transport, calls = _replay(pair)
-    vlm = VLMEnricher(model=pair["request"]["model"], base_url="https://vlm.example/v1", api_key="k", transport=transport)
+    vlm = VLMEnricher(model=pair["request"]["model"], base_url="https://vlm.example/v1", api_key="k",
+                      transport=transport)
     e = vlm.enrich(pair["text"], obs, segs)
     url, headers, body = calls[0]
     assert url == "https://vlm.example/v1/chat/completions" and headers["Authorization"] == "Bearer k"

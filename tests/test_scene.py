@@ -163,7 +163,8 @@ def test_bad_inputs_are_named():
     rng = np.random.default_rng(0)
     with pytest.raises(InputError, match="could not place"):
         S.place_objects(rng, [("box", None)] * 40, region=((-0.1, 0.1), (-0.1, 0.1)), catalog=catalog)
-    good = dict(rgb=np.zeros((4, 5, 3), np.uint8), depth=np.ones((4, 5), np.float32), K=np.eye(3), T_world_camera=np.eye(4))
+    good = dict(rgb=np.zeros((4, 5, 3), np.uint8), depth=np.ones((4, 5), np.float32), K=np.eye(3),
+                T_world_camera=np.eye(4))
     Observation(**good)
     with pytest.raises(InputError, match="NaN"):
         Observation(**{**good, "depth": np.full((4, 5), np.nan, np.float32)})

@@ -118,7 +118,8 @@ def check_pose(T, name: str = "T_world_camera") -> np.ndarray:
     if not np.all(np.isfinite(T)):
         raise InputError(f"{name} holds NaN or inf")
     R = T[:3, :3]
-    if not np.allclose(T[3], [0, 0, 0, 1]) or np.abs(R.T @ R - np.eye(3)).max() > _ORTHO_TOLERANCE or np.linalg.det(R) < 0:
+    orthonormal = np.abs(R.T @ R - np.eye(3)).max() <= _ORTHO_TOLERANCE and np.linalg.det(R) > 0
+    if not np.allclose(T[3], [0, 0, 0, 1]) or not orthonormal:
         raise InputError(f"{name} must be rigid (orthonormal rotation, det +1, last row 0 0 0 1)")
     return T
 

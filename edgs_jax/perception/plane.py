@@ -32,7 +32,8 @@ def _refit(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def fit_plane_ransac(points: np.ndarray, rng: np.random.Generator, up=(0.0, 0.0, 1.0), iterations: int = 200,
-                     threshold: float = 0.004, max_tilt_deg: float = 30.0, sample: int = 20000) -> tuple[Plane, np.ndarray]:
+                     threshold: float = 0.004, max_tilt_deg: float = 30.0,
+                     sample: int = 20000) -> tuple[Plane, np.ndarray]:
     """The dominant plane of ``points`` (n, 3) within ``max_tilt_deg`` of ``up``, and its inlier mask (n,)
     (NaN points are never inliers).
 

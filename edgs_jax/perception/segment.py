@@ -26,9 +26,10 @@ GeometricSegmenter, step by step:
    come within ``attach_m`` of each other in 3-D join (self-occlusion
    splits one object: a mug's rim, inside and handle, a wing seen past the
    fuselage; two objects standing apart are farther than that), and so do
-   pieces whose footprints on the table overlap by more than
-   ``overlap_share`` of the smaller (a spray head over its bottle, a
-   mug's inside: objects stand side by side, not inside one another).
+   pieces whose occupied footprints on the table (5 mm cells) overlap by
+   more than ``overlap_share`` of the smaller (a spray head over its
+   bottle, a mug's inside: objects stand side by side, not inside one
+   another).
 5. Cut pixels go to the nearest piece (at most ``fill_px`` away); pieces
    under ``min_pixels`` are dropped.
 Limitation: touching objects of one colour stay one segment.
@@ -202,26 +203,19 @@ class _UnionFind:
         return compact[labels].astype(np.int32)
 
 
-def _footprint_overlap(a: np.ndarray, b: np.ndarray, cell: float = 0.004) -> float:
-    """Overlap of the convex hulls of two clouds (n, 3) projected on z = 0, over the smaller hull's area."""
-    from scipy.spatial import ConvexHull, QhullError
-    from skimage.draw import polygon
-
+def _footprint_overlap(a: np.ndarray, b: np.ndarray, cell: float = 0.005) -> float:
+    """Overlap of two clouds' (n, 3) occupied cells on z = 0 (``cell`` metres, grown by one cell), over the smaller."""
     a, b = a[np.isfinite(a[:, 0]), :2], b[np.isfinite(b[:, 0]), :2]
     if len(a) < 3 or len(b) < 3:
         return 0.0
-    lo = np.minimum(a.min(0), b.min(0))
-    shape = tuple((np.maximum(a.max(0), b.max(0)) - lo) // cell + 2)
+    lo = np.minimum(a.min(0), b.min(0)) - cell
+    shape = tuple(((np.maximum(a.max(0), b.max(0)) - lo) // cell + 3).astype(int))
     grids = []
     for pts in (a, b):
-        grid = np.zeros(tuple(map(int, shape)), dtype=bool)
-        try:
-            hull = pts[ConvexHull(pts).vertices]
-        except QhullError:
-            return 0.0
-        rr, cc = polygon((hull[:, 0] - lo[0]) / cell, (hull[:, 1] - lo[1]) / cell, grid.shape)
-        grid[rr, cc] = True
-        grids.append(grid)
+        grid = np.zeros(shape, dtype=bool)
+        idx = ((pts - lo) // cell).astype(int)
+        grid[idx[:, 0], idx[:, 1]] = True
+        grids.append(ndimage.binary_dilation(grid))
     smaller = min(grids[0].sum(), grids[1].sum())
     return float((grids[0] & grids[1]).sum() / smaller) if smaller else 0.0
 

@@ -32,7 +32,7 @@ from edgs_jax.rere.attributes import LATERAL_SPLIT, SegmentAttributes
 from edgs_jax.rere.parse import Query
 
 MATCH_THRESHOLD = 0.25
-CANDIDATE_RATIO = 0.5
+CANDIDATE_RATIO = 0.2
 POSITION_MARGIN = 0.04  # m
 SIZE_MARGIN = 0.2  # relative
 _FLOOR = 1e-3
@@ -40,7 +40,7 @@ _FLOOR = 1e-3
 
 @dataclass(frozen=True)
 class Weights:
-    """Relative importance of the dimensions in A: instance, colour (w_C), shape (w_S), material (w_M), position (w_P)."""
+    """Importance of each dimension in A: instance, colour (w_C), shape (w_S), material (w_M), position (w_P)."""
 
     instance: float = 1.0
     color: float = 1.0
@@ -68,7 +68,7 @@ def _sum_probs(probs: dict, keys) -> float:
 
 
 def dimension_scores(q: Query, attrs: list[SegmentAttributes], entries_by_name: dict, dims=None) -> dict:
-    """Dimension -> (n,) compatibility of each segment (only the dimensions the request mentions and ``dims`` allows)."""
+    """Dimension -> (n,) compatibility of each segment, for the dimensions the request mentions and ``dims`` allows."""
     allowed = set(dims) if dims is not None else {"instance", "color", "shape", "material"}
     out = {}
     if "instance" in allowed and (q.objects is not None or q.category is not None):
@@ -104,26 +104,26 @@ def _extreme(cands: list[int], value, margin: float) -> list[int]:
     return [i for i, v in zip(cands, vals) if v >= best - margin]
 
 
-def _apply_relation(q, attrs, cands, ref) -> list[int]:
+def _apply_relation(q, attrs, cands, ref, margin) -> list[int]:
     kind = q.relation[0]
     p_ref = attrs[ref].centroid[:2]
     cands = [i for i in cands if i != ref]
     side = {"left": (1, 1), "right": (1, -1), "back": (0, 1), "front": (0, -1)}.get(kind)
     if side is not None:
         axis, sign = side
-        cands = [i for i in cands if sign * (attrs[i].centroid[axis] - p_ref[axis]) > POSITION_MARGIN / 2]
+        cands = [i for i in cands if sign * (attrs[i].centroid[axis] - p_ref[axis]) > margin / 2]
     if not cands:
         return []
-    return _extreme(cands, lambda i: -np.linalg.norm(attrs[i].centroid[:2] - p_ref), POSITION_MARGIN)
+    return _extreme(cands, lambda i: -np.linalg.norm(attrs[i].centroid[:2] - p_ref), margin)
 
 
-def _apply_position(cands, attrs, axis, sign, notes) -> list[int]:
+def _apply_position(cands, attrs, axis, sign, notes, margin) -> list[int]:
     if len(cands) == 1:
         coord = sign * attrs[cands[0]].centroid[axis]
         if axis == 1 and coord < -LATERAL_SPLIT:
             notes.append("contradiction")
         return cands
-    return _extreme(cands, lambda i: sign * attrs[i].centroid[axis], POSITION_MARGIN)
+    return _extreme(cands, lambda i: sign * attrs[i].centroid[axis], margin)
 
 
 def _size_value(a: SegmentAttributes, word: str) -> float:
@@ -138,9 +138,9 @@ def _size_value(a: SegmentAttributes, word: str) -> float:
     return volume if word == "big" else -volume if word == "small" else -f.top_height
 
 
-def _narrow(q: Query, attrs, cands: list[int], ref: int | None, notes: list) -> list[int]:
+def _narrow(q: Query, attrs, cands: list[int], ref: int | None, notes: list, margin: float) -> list[int]:
     if q.relation is not None and ref is not None:
-        cands = _apply_relation(q, attrs, cands, ref)
+        cands = _apply_relation(q, attrs, cands, ref, margin)
     if q.ordinal is not None and cands:
         index, axis, sign = q.ordinal
         order = sorted(cands, key=lambda i: -sign * attrs[i].centroid[axis])
@@ -151,25 +151,29 @@ def _narrow(q: Query, attrs, cands: list[int], ref: int | None, notes: list) -> 
             cands = []
     for axis, sign in q.positions:
         if cands:
-            cands = _apply_position(cands, attrs, axis, sign, notes)
+            cands = _apply_position(cands, attrs, axis, sign, notes, margin)
     for word in sorted(q.sizes):
         if len(cands) > 1:
             values = {i: _size_value(attrs[i], word) for i in cands}
             best = max(values.values())
             cands = [i for i in cands if values[i] >= best - SIZE_MARGIN * abs(best)]
     if q.centre and len(cands) > 1:
-        cands = _extreme(cands, lambda i: -abs(attrs[i].centroid[1]), POSITION_MARGIN)
+        cands = _extreme(cands, lambda i: -abs(attrs[i].centroid[1]), margin)
     return cands
 
 
-def align(q: Query, attrs: list[SegmentAttributes], entries_by_name: dict, weights: Weights = Weights()) -> Alignment:
-    """Aligns the request with the segments and decides (see the module docstring)."""
+def align(q: Query, attrs: list[SegmentAttributes], entries_by_name: dict, weights: Weights = Weights(),
+          margin: float = POSITION_MARGIN) -> Alignment:
+    """Aligns the request with the segments and decides (see the module docstring).
+
+    margin: metres by which a comparative's winner must lead (default ``POSITION_MARGIN``).
+    """
     n = len(attrs)
     if n == 0:
         return Alignment("unmatched", np.zeros(0), {}, (), notes=("no segments",))
     ref, ref_alignment = None, None
     if q.relation is not None:
-        ref_alignment = align(q.relation[1], attrs, entries_by_name, weights)
+        ref_alignment = align(q.relation[1], attrs, entries_by_name, weights, margin)
         if ref_alignment.status != "unique":
             return Alignment("no_reference", np.zeros(n), {}, ref_alignment.candidates,
                              reference_alignment=ref_alignment)
@@ -184,7 +188,7 @@ def align(q: Query, attrs: list[SegmentAttributes], entries_by_name: dict, weigh
     if not cands:
         return Alignment("unmatched", scores, dims, tuple(np.argsort(-scores)[:3].tolist()), reference=ref,
                          reference_alignment=ref_alignment)
-    narrowed = _narrow(q, attrs, cands, ref, notes)
+    narrowed = _narrow(q, attrs, cands, ref, notes, margin)
     if "contradiction" in notes:
         return Alignment("contradiction", scores, dims, tuple(narrowed), reference=ref,
                          reference_alignment=ref_alignment, notes=tuple(notes))

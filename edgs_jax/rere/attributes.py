@@ -34,13 +34,14 @@ from edgs_jax.perception.plane import TABLE_PLANE, Plane
 from edgs_jax.rere.calibrate import PerceptionModel
 from edgs_jax.rere.features import FrameCache, SegmentFeatures, segment_features
 
-GEOMETRY_SCALE = np.array([0.10, 0.14, 0.14, 0.10, 0.10, 0.15])
+GEOMETRY_SCALE = np.array([0.10, 0.14, 0.14, 0.10, 0.10, 0.15, 0.12])
 COLOR_DIAGNOSTIC = ("fruit", "vegetable")
 PRODUCE_COLOR_SCALE = 12.0  # CIELAB a*b* units
 CHROMA_SCALE = 0.025
 BRIGHTNESS_SCALE = 0.12
-JOIN_FIT = 12.0  # a joined union must fit some object's prototype this well (squared scaled distance)
-JOIN_SLACK = 1.0
+JOIN_FIT = 20.0  # a joined union must fit some object's prototype this well (squared scaled distance)
+JOIN_GAIN = 2.0
+BRIDGE_HEIGHT = 0.005  # m: a gap between pieces "crosses no table" where every pixel stands this high
 JOIN_CHROMA = 0.06  # parts of one colour: same colour name, or chromaticity within this L1 distance
 LATERAL_SPLIT = 0.08  # m
 FRONT_SPLIT, BACK_SPLIT = -0.06, 0.10  # m
@@ -138,33 +139,53 @@ def _adjacent(a: np.ndarray, b: np.ndarray) -> bool:
     return bool((ndimage.binary_dilation(a, iterations=3) & b).any())
 
 
-def join_parts(frame: FrameCache, masks: list, model: PerceptionModel) -> list:
-    """Joins adjacent segments of one colour when their union matches a known object better than either part.
+def _bridged(a: np.ndarray, b: np.ndarray, height: np.ndarray, max_px: int = 80) -> bool:
+    """True when the shortest image gap between masks a and b (almost) crosses no table: only things
+    standing on it (an occluder in front, or pixels of the object the segmenter left out)."""
+    dist, (iy, ix) = ndimage.distance_transform_edt(~b, return_indices=True)
+    d_a = np.where(a, dist, np.inf)
+    p = np.unravel_index(np.argmin(d_a), a.shape)
+    if not np.isfinite(d_a[p]) or d_a[p] > max_px:
+        return False
+    n = int(np.ceil(d_a[p])) + 1
+    rows = np.round(np.linspace(p[0], iy[p], n)).astype(int)
+    cols = np.round(np.linspace(p[1], ix[p], n)).astype(int)
+    standing = np.nan_to_num(height[rows, cols], nan=-1.0) > BRIDGE_HEIGHT
+    return bool(np.mean(standing) >= 0.8)  # a stray table pixel where a thin object's outline bends
 
-    Self-occlusion splits hollow and thin-walled objects (a glass's near wall
-    and far inner wall, a mug and its handle) into pieces the class-agnostic
-    segmenter cannot tell from separate objects; the object set can. Joined
-    when the union's nearest-prototype distance is at most the best part's
-    plus ``JOIN_SLACK`` and below ``JOIN_FIT``.
+
+def join_parts(frame: FrameCache, masks: list, model: PerceptionModel) -> list:
+    """Joins segments of one colour that are better explained as one known object.
+
+    Self-occlusion and occluders split objects (a glass's near wall and far
+    inner wall, a mug and its handle, a banana behind a can) into pieces the
+    class-agnostic segmenter cannot tell from separate objects; the object
+    set can. Two pieces of one colour that touch in the image, or whose gap
+    crosses no table (an occluder, or pixels left out), are joined when their union's
+    nearest-prototype distance is below ``JOIN_FIT`` and beats the sum of
+    the pieces' own distances by ``JOIN_GAIN`` (one object explaining both
+    better than two).
     """
     masks = [np.asarray(m, dtype=bool) for m in masks]
     feats = [segment_features(frame, m) for m in masks]
     fits = [instance_distances(model, f).min() for f in feats]
     colors = [max(color_probabilities(model, f).items(), key=lambda kv: kv[1])[0] for f in feats]
 
-    def same_colour(i, j):
-        return colors[i] == colors[j] or np.abs(feats[i].chroma - feats[j].chroma).sum() < JOIN_CHROMA
+    def joinable(i, j):
+        same = colors[i] == colors[j] or np.abs(feats[i].chroma - feats[j].chroma).sum() < JOIN_CHROMA
+        return same and (_adjacent(masks[i], masks[j]) or _bridged(masks[i], masks[j], frame.height))
+
     joined = True
     while joined:
         joined = False
         for i in range(len(masks)):
             for j in range(i + 1, len(masks)):
-                if not same_colour(i, j) or not _adjacent(masks[i], masks[j]):
+                if not joinable(i, j):
                     continue
                 union = masks[i] | masks[j]
                 f = segment_features(frame, union)
                 fit = instance_distances(model, f).min()
-                if fit <= min(JOIN_FIT, min(fits[i], fits[j]) + JOIN_SLACK):
+                if fit <= JOIN_FIT and fit + JOIN_GAIN < fits[i] + fits[j]:
                     masks[i], feats[i], fits[i] = union, f, fit
                     del masks[j], feats[j], fits[j], colors[j]
                     joined = True

@@ -29,7 +29,7 @@ import numpy as np
 from edgs_jax.rere import lexicon as lx
 from edgs_jax.rere.features import FrameCache, segment_features
 
-CALIBRATION_VERSION = 5
+CALIBRATION_VERSION = 8
 _SWATCH_SHAPES = ("sponge", "orange", "glass")  # a box, a sphere, a thin-walled cup in every colour
 _MIN_VIEW_PIXELS = 60
 _REGION = ((-0.24, 0.28), (-0.33, 0.33))  # a little wider than the default clutter region
@@ -39,7 +39,7 @@ _REGION = ((-0.24, 0.28), (-0.33, 0.33))  # a little wider than the default clut
 class PerceptionModel:
     """Prototypes for the attribute extractor.
 
-    names: (k,) object names. view_vectors: (v, 6) geometry vectors of the
+    names: (k,) object names. view_vectors: (v, 7) geometry vectors of the
     calibration views, view_labels: (v,) index into names, view_lab: (v, 3)
     CIELAB colour of each view. palette_names: (p,) colour name of each
     swatch (a name repeats once per swatch shape), palette_color: (p, 4)
@@ -99,7 +99,7 @@ def _chunks(items, size):
     return [items[i:i + size] for i in range(0, len(items), size)]
 
 
-def calibrate(names=None, views: int = 3, camera=None, seed: int = 0, catalog=None, backend: str = "auto",
+def calibrate(names=None, views: int = 5, camera=None, seed: int = 0, catalog=None, backend: str = "auto",
               per_frame: int = 6) -> PerceptionModel:
     """Renders the object set and colour swatches and returns the ``PerceptionModel`` (see module docstring)."""
     from edgs_jax import objects

@@ -21,11 +21,13 @@ from edgs_jax.rere.attributes import SegmentAttributes
 from edgs_jax.rere.parse import Query
 
 ALL_DIMS = ("instance", "color", "shape", "material", "position")
+_ORDINAL_WORDS = {0: "first", 1: "second", 2: "third", 3: "fourth", 4: "fifth"}
 _POSITION_PHRASE = {(1, 1): "on the left", (1, -1): "on the right", (0, -1): "at the front", (0, 1): "at the back"}
 
 
 def position_phrase(target: SegmentAttributes, others: list[SegmentAttributes]) -> str | None:
-    """"on the left" etc. when the target leads every one of ``others`` on that side by POSITION_MARGIN."""
+    """"on the left" etc. when the target leads every one of ``others`` on that side by POSITION_MARGIN;
+    "in the middle" when it is nearer the table's centre line (y = 0) than each of them by that much."""
     if not others:
         return None
     best = None
@@ -33,6 +35,10 @@ def position_phrase(target: SegmentAttributes, others: list[SegmentAttributes]) 
         lead = min(sign * (target.centroid[axis] - o.centroid[axis]) for o in others)
         if lead >= POSITION_MARGIN and (best is None or lead > best[0]):
             best = (lead, phrase)
+    if best is None:
+        lead = min(abs(o.centroid[1]) - abs(target.centroid[1]) for o in others)
+        if lead >= POSITION_MARGIN:
+            best = (lead, "in the middle")
     return best[1] if best else None
 
 
@@ -110,7 +116,8 @@ def enrich_text(q: Query, target, attrs, entries, dims=ALL_DIMS, weights: Weight
     words = distinguishing(target, others, dims, weights)
     if "color" in dims:
         words["color"] = target.color
-    said = {"color": sorted(q.colors), "shape": sorted(q.shapes), "material": sorted(lx.MATERIAL_ADJECTIVE.get(m, m) for m in q.materials)}
+    said = {"color": sorted(q.colors), "shape": sorted(q.shapes),
+            "material": sorted(lx.MATERIAL_ADJECTIVE.get(m, m) for m in q.materials)}
     for d, values in said.items():
         if values and not words.get(d):
             words[d] = " ".join(values)
@@ -121,6 +128,10 @@ def enrich_text(q: Query, target, attrs, entries, dims=ALL_DIMS, weights: Weight
         extra = [_POSITION_PHRASE[p] for p in q.positions if p in _POSITION_PHRASE]
         if q.centre:
             extra.append("in the middle")
+        if q.ordinal is not None:  # carried as said; a literal reader may not use it
+            index, axis, sign = q.ordinal
+            side = {(1, 1): "left", (1, -1): "right", (0, -1): "front", (0, 1): "back"}[(axis, sign)]
+            extra.append(f"({_ORDINAL_WORDS.get(index, 'last')} from the {side})")
         text = " ".join([text, *dict.fromkeys(extra)])
     return text
 

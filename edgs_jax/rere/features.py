@@ -4,13 +4,15 @@ Everything is computed from the observation alone (depth, camera, RGB,
 the segment's mask and the table plane); no ground truth. Lengths in metres.
 
 - ``top_height``: 97th percentile of the points' height above the table.
-- ``extents`` (major, minor): 2nd-98th percentile spread of the points
-  projected on the table, along their principal axes.
-- ``fill``: area of the footprint's convex hull / (major * minor)
+- ``extents`` (major, minor): sides of the minimum-area rectangle around
+  the points projected on the table (2% outliers left out).
+- ``fill``: area of the footprint's convex hull / that rectangle's area
   (a box ~ 1, a cylinder or sphere ~ pi / 4, a banana or an L less).
 - ``mean_height``: mean point height / top height (flat-topped ~ 1, a dome less).
 - ``flat_share``: share of points whose normal is within 18 degrees of the
   plane normal (horizontal faces).
+- ``upper_share``: share of points above 80% of the top height (a bottle's
+  narrow cap vs a spray head or a box's top).
 - ``lab``: robust CIELAB colour of the segment: the median of its lit pixels
   (lightness between the 40th and the 95th percentile, so shaded sides and
   specular highlights are left out), inside the mask eroded by one pixel.
@@ -52,15 +54,17 @@ class SegmentFeatures:
     fill: float
     mean_height: float
     flat_share: float
+    upper_share: float
     lab: np.ndarray  # (3,)
     chroma: np.ndarray  # (3,)
     brightness: float
     gloss: float
 
     def geometry_vector(self) -> np.ndarray:
-        """(6,) [log top height, log major, log minor, fill, mean height, flat share] for classification."""
+        """(7,) [log top height, log major, log minor, fill, mean height, flat share, upper share]."""
         return np.array([np.log(max(self.top_height, 1e-3)), np.log(max(self.extents[0], 1e-3)),
-                         np.log(max(self.extents[1], 1e-3)), self.fill, self.mean_height, self.flat_share])
+                         np.log(max(self.extents[1], 1e-3)), self.fill, self.mean_height, self.flat_share,
+                         self.upper_share])
 
 
 class FrameCache:
@@ -75,19 +79,31 @@ class FrameCache:
 
 
 def _footprint(xy: np.ndarray) -> tuple[tuple[float, float], np.ndarray, float]:
+    """(major, minor) sides and major direction of the minimum-area rectangle around the footprint, and its fill.
+
+    The 2% outermost points (by distance from the median) are left out first.
+    """
     centre = np.median(xy, axis=0)
-    cov = np.cov((xy - centre).T) if len(xy) > 2 else np.eye(2)
-    w, v = np.linalg.eigh(cov)
-    axes = v[:, ::-1]
-    proj = (xy - centre) @ axes
-    lo, hi = np.percentile(proj, [2, 98], axis=0)
-    ext = np.maximum(hi - lo, 1e-3)
-    keep = np.all((proj >= lo) & (proj <= hi), axis=1)
+    r = np.linalg.norm(xy - centre, axis=1)
+    xy = xy[r <= np.percentile(r, 98)] if len(xy) > 50 else xy
     try:
-        area = ConvexHull(proj[keep]).volume if keep.sum() >= 3 else 0.0
-    except QhullError:
-        area = 0.0
-    return (float(ext[0]), float(ext[1])), axes[:, 0], float(min(area / (ext[0] * ext[1]), 1.0))
+        hull = xy[ConvexHull(xy).vertices]
+    except (QhullError, ValueError):
+        return (1e-3, 1e-3), np.array([1.0, 0.0]), 0.0
+    edges = np.roll(hull, -1, axis=0) - hull
+    angles = np.arctan2(edges[:, 1], edges[:, 0])
+    best = None
+    for a in angles:  # the minimum-area rectangle has a side along a hull edge
+        axes = np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
+        proj = hull @ axes.T
+        ext = proj.max(0) - proj.min(0)
+        if best is None or ext[0] * ext[1] < best[0]:
+            best = (ext[0] * ext[1], ext, axes)
+    area, ext, axes = best
+    order = np.argsort(-ext)
+    hull_area = 0.5 * abs(np.dot(hull[:, 0], np.roll(hull[:, 1], -1)) - np.dot(hull[:, 1], np.roll(hull[:, 0], -1)))
+    ext = np.maximum(ext[order], 1e-3)
+    return (float(ext[0]), float(ext[1])), axes[order[0]], float(min(hull_area / max(area, 1e-9), 1.0))
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -132,5 +148,5 @@ def segment_features(frame: FrameCache, mask) -> SegmentFeatures:
         n_pixels=int(mask.sum()), centroid=np.median(points, axis=0), top_height=max(top, 1e-3),
         extents=extents, major_axis=_unit((basis @ major)[:2]), fill=fill,
         mean_height=float(np.clip(np.mean(h) / max(top, 1e-3), 0, 1)),
-        flat_share=float(np.mean(normals @ n > _FLAT_COS)), lab=lab, chroma=chroma, brightness=brightness,
-        gloss=gloss)
+        flat_share=float(np.mean(normals @ n > _FLAT_COS)), upper_share=float(np.mean(h > 0.8 * top)), lab=lab,
+        chroma=chroma, brightness=brightness, gloss=gloss)

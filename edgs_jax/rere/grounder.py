@@ -7,12 +7,15 @@ synonyms and category words, colour, shape, material and position words; no
 functional descriptions, ordinals or relations), scores every segment with
 the same per-dimension compatibilities as the aligner, restricted to
 ``dims``, and returns the best. Near ties (within ``TIE`` of the best,
-relative: recognition noise, not evidence) are broken at random with its
-generator: it guesses, it does not ask. ``dims=("instance",)`` is
+relative: recognition noise, not evidence) are broken at random, seeded by
+``seed`` and the caption, so the same caption on the same segments always
+gets the same guess: it guesses, it does not ask. ``dims=("instance",)`` is
 the category-only matcher.
 """
 
 from __future__ import annotations
+
+import zlib
 
 import numpy as np
 
@@ -32,7 +35,7 @@ class LiteralGrounder:
         self.by_name = {e.name: e for e in self.entries}
         self.dims = tuple(dims)
         self.weights = weights
-        self.rng = np.random.default_rng(seed)
+        self.seed = seed
 
     def scores(self, text: str, attrs: list[SegmentAttributes]) -> np.ndarray:
         """(n,) literal alignment of every segment with ``text``, comparatives applied as a bonus."""
@@ -59,4 +62,5 @@ class LiteralGrounder:
             return None
         s = self.scores(text, attrs)
         best = np.flatnonzero(s >= s.max() * (1.0 - TIE))
-        return int(best[self.rng.integers(len(best))])
+        rng = np.random.default_rng([self.seed, zlib.crc32(text.encode("utf-8")), len(attrs)])
+        return int(best[rng.integers(len(best))])

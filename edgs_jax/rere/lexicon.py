@@ -35,7 +35,8 @@ SHAPE_CLASSES = {
 SHAPE_WORDS = {
     "round": "round", "spherical": "round", "ball": "round", "ball-shaped": "round", "roundish": "round",
     "cylindrical": "cylindrical", "cylinder": "cylindrical", "tubular": "cylindrical",
-    "box": "box-shaped", "box-shaped": "box-shaped", "boxy": "box-shaped", "rectangular": "box-shaped", "square": "box-shaped",
+    "box": "box-shaped", "box-shaped": "box-shaped", "boxy": "box-shaped", "rectangular": "box-shaped",
+    "square": "box-shaped",
     "cuboid": "box-shaped", "cube": "box-shaped", "blocky": "box-shaped",
     "curved": "curved", "bent": "curved", "crescent": "curved", "banana-shaped": "curved",
     "conical": "cone-shaped", "cone-shaped": "cone-shaped", "pointy": "cone-shaped", "cone": "cone-shaped",

@@ -145,7 +145,8 @@ def parse(text: str, entries=None, literal: bool = False) -> Query:
     """The ``Query`` of ``text`` against the vocabulary ``entries`` (default: the object set)."""
     entries = entries if entries is not None else lx.default_entries()
     words = lx.tokens(text)
-    words = [w for i, w in enumerate(words) if not (w in ("can", "could", "will", "would") and words[i + 1:i + 2] in (["you"], ["i"]))]
+    modal = ("can", "could", "will", "would")
+    words = [w for i, w in enumerate(words) if not (w in modal and words[i + 1:i + 2] in (["you"], ["i"]))]
     main, kind, ref_words = _split_relation(words) if not literal else (words, None, [])
     relation = (kind, parse(" ".join(ref_words), entries, literal=True)) if kind else None
     return _parse_main(text, main, entries, literal, relation)
