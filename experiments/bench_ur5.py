@@ -3,10 +3,10 @@
 IK: our closed form (``jit(vmap(ur5_ik))``) at batch 1, 4k and 64k in float32
 and float64, against the same closed form written as a NumPy per-pose loop
 (what a user would write), on the same random reachable poses; round-trip
-error FK(IK(T)) - T of every valid solution. STOMP: one goal and three goals
-batched (``stomp_plan_goals``), cold (first call: trace + compile, or a load
-from the persistent cache) and warm, on a scene where the straight line hits a
-box. Anchors printed beside ours (from the field notes): jaik, a JAX analytic
+error FK(IK(T)) - T of every valid solution. STOMP: one goal and three
+goals (``stomp_plan_goals``, vmapped and ``sequential``), cold (first call:
+trace + compile, or a load from the persistent cache) and warm, on a scene
+where the straight line hits a box. Anchors printed beside ours (from the field notes): jaik, a JAX analytic
 UR IK, ~15 M solves/s at batch 4k on an A100; cuRobo's motion generation
 median 31 ms on an RTX 6000 Ada. Different hardware: context, not a ratio.
 
@@ -128,11 +128,12 @@ def bench_stomp(config, n_points, seed):
         key = jax.random.key(seed)
         one = jax.jit(lambda a, b, k, s: K.stomp_plan(a, b, k, s, caps, config))
         three = jax.jit(lambda a, b, k, s: K.stomp_plan_goals(a, b, k, s, caps, config))
+        three_seq = jax.jit(lambda a, b, k, s: K.stomp_plan_goals(a, b, k, s, caps, config, sequential=True))
         line = jax.jit(lambda a, b, s: K.trajectory_costs(K.straight_line(a, b, config.num_timesteps), s, caps))(q_s, q_g, scene)
-        for name, f, goal in (("1 goal", one, q_g), ("3 goals", three, goals)):
+        for name, f, goal in (("1 goal", one, q_g), ("3 vmap", three, goals), ("3 map", three_seq, goals)):
             cold, warm, res = _timed(f, q_s, goal, key, scene, repeats=5)
             rows.append(dict(dtype=jnp.dtype(dtype).name, goals=name, cold_s=cold, warm_s=warm,
-                             warm_per_goal_s=warm / (3 if name == "3 goals" else 1),
+                             warm_per_goal_s=warm / goal.reshape(-1, 6).shape[0],
                              collision_free=bool(np.all(np.asarray(res.collision_free))),
                              cost=float(np.max(np.asarray(res.costs.total))), straight_line_cost=float(line.total),
                              motion_cost=float(np.min(np.asarray(res.motion_cost)))))

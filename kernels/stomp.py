@@ -319,11 +319,17 @@ def stomp_plan_goals(
     q_lower: jnp.ndarray | None = None,
     q_upper: jnp.ndarray | None = None,
     dh: URDH = UR5_DH,
+    sequential: bool = False,
 ) -> StompResult:
     """``stomp_plan`` for G goals q_goals (G, 6) at once; every field gains a leading G axis.
 
-    Goal g uses ``jax.random.split(key, G)[g]``.
+    Goal g uses ``jax.random.split(key, G)[g]``. The goals are vmapped;
+    ``sequential=True`` (static) runs them one after another with
+    ``lax.map`` instead, same results, which is faster on a CPU in float64
+    (vmap's wider temporaries; in float32 the two are on par).
     """
     keys = jax.random.split(key, q_goals.shape[0])
     plan = lambda qg, k: stomp_plan(q_start, qg, k, scene, capsules, config, weights, q_lower, q_upper, dh)  # noqa: E731
+    if sequential:
+        return jax.lax.map(lambda args: plan(*args), (q_goals, keys))
     return jax.vmap(plan)(q_goals, keys)

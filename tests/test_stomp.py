@@ -35,6 +35,7 @@ def _plan(q_start, q_goal, key, scene, capsules):
 
 plan = jax.jit(_plan)
 plan_goals = jax.jit(lambda qs, qg, key, scene, caps: K.stomp_plan_goals(qs, qg, key, scene, caps, CONFIG))
+plan_goals_seq = jax.jit(lambda qs, qg, key, scene, caps: K.stomp_plan_goals(qs, qg, key, scene, caps, CONFIG, sequential=True))
 traj_costs = jax.jit(K.trajectory_costs)
 
 
@@ -201,6 +202,8 @@ def test_goals_batched_match_single_plans(box_scene):
     for g, k in enumerate(jax.random.split(key, 3)):
         single = plan(q_s, goals[g], k, scene, CAPSULES)
         np.testing.assert_allclose(np.asarray(batch.trajectory[g]), np.asarray(single.trajectory), atol=BATCH_TOL)
+    seq = plan_goals_seq(q_s, goals, key, scene, CAPSULES)
+    np.testing.assert_allclose(np.asarray(seq.trajectory), np.asarray(batch.trajectory), atol=BATCH_TOL)
     assert np.asarray(batch.collision_free).all()
     best = int(np.argmin(np.asarray(batch.motion_cost)))  # the paper's A_best over the candidates
     assert best == int(np.argmin([float(K.motion_cost(t)) for t in batch.trajectory]))
