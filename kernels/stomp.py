@@ -169,7 +169,8 @@ def _pose_cost(T_base_flange: jnp.ndarray, T_goal: jnp.ndarray, pose_length) -> 
 
 
 def _waypoint_terms(q, scene: StompScene, capsules: ArmCapsules, weights: StompWeights, T_goal, lo, hi, dh):
-    """Weighted (collision, joint_limits, pose_unramped, min_clearance) of one waypoint q (6,)."""
+    """Weighted terms (3,) = (collision, joint limits, pose before the ramp) and
+    the minimum clearance () m of one waypoint q (6,)."""
     frames = ur5_fk_frames(q, dh)  # (7, 4, 4) in the base frame
     c_table, c_points = clearance_from_frames(frames_to_world(scene.T_world_base, frames), scene.points, scene.points_valid, capsules)
     coll = jnp.sum(jnp.maximum(weights.table_margin - c_table, 0.0) + jnp.maximum(weights.points_margin - c_points, 0.0))
