@@ -6,14 +6,14 @@ configuration: the same body order (world body 0 included), the same
 one configuration per call: ``jax.vmap`` for batches, ``jax.jit`` at the
 caller, differentiable in ``qpos`` (and in the model's values). Everything
 follows the dtype of ``qpos``. ``forward_kinematics_batch`` computes the
-same for a leading batch axis with a faster memory layout.
+same for a leading batch axis, in cache-sized chunks.
 
 How: the joint motion of every body is turned into a local frame for all
 bodies at once, then one ``lax.scan`` step per body (MuJoCo's order,
 parents first) composes it with its parent's world frame. The step is
 compiled once, so compile time stays flat in the number of bodies; an
-unrolled tree compiled 5-20x slower here (XLA duplicates the shared
-ancestors into every consumer) and ran no faster.
+unrolled tree compiled 4-10x slower here (XLA duplicates the shared
+ancestors into every consumer) and ran no faster once batches are chunked.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from edgs_kernels.kinematic_tree import JointType, KinematicTree
-from edgs_kernels.rotations import quat_mul, quat_rotate, quat_to_mat
+from edgs_kernels.rotations import quat_mul, quat_normalize, quat_rotate, quat_to_mat
 
 
 class Kinematics(NamedTuple):
@@ -52,49 +52,33 @@ def forward_kinematics(model: KinematicTree, qpos: jax.Array) -> tuple[jax.Array
     m for slides; free joints pos (3) + quat (4); ball joints quat (4)).
     Returns ``(xpos (nbody, 3), xquat (nbody, 4))`` in the world frame,
     equal to MuJoCo's ``data.xpos`` / ``data.xquat`` after ``mj_kinematics``.
-    Under ``vmap`` of tens of thousands of configurations, chunk the batch
-    (``lax.map(..., batch_size=4096)``) or use ``forward_kinematics_batch``.
+    For tens of thousands of configurations, ``forward_kinematics_batch``
+    (vmap in cache-sized chunks) is several times faster than one big vmap.
     """
-    qpos = _check_qpos(model, qpos, batched=False)
+    qpos = _check_qpos(model, qpos)
     frames = _body_frames(model, qpos)  # (nbody, 7)
     return frames[:, :3], frames[:, 3:]
 
 
-def forward_kinematics_batch(model: KinematicTree, qpos: jax.Array, chunk: int = 4096) -> tuple[jax.Array, jax.Array]:
-    """``forward_kinematics`` of a batch, laid out for speed.
+def forward_kinematics_batch(model: KinematicTree, qpos: jax.Array, chunk: int = 2048) -> tuple[jax.Array, jax.Array]:
+    """``forward_kinematics`` of a batch: qpos (n, nq), a leading batch axis.
 
-    qpos: (n, nq), a leading batch axis. Returns ``(xpos (n, nbody, 3),
-    xquat (n, nbody, 4))``, equal to ``jax.vmap(forward_kinematics)``. The
-    work runs with the batch as the innermost, contiguous axis, ``chunk``
-    configurations at a time (a static int; chunks stay in cache), which
-    is faster than vmap's batch-outermost layout for large n.
+    Returns ``(xpos (n, nbody, 3), xquat (n, nbody, 4))``, equal to
+    ``jax.vmap(forward_kinematics)``, computed ``chunk`` configurations at
+    a time (``lax.map`` with ``batch_size``; chunk is a static int). One
+    vmap over 65,536 configurations streams every intermediate through
+    memory; chunks of 1-4k stay in cache and ran 3-6x faster here.
     """
-    qpos = _check_qpos(model, qpos, batched=True)
-    n = qpos.shape[0]
-    if n <= chunk:
-        return _split_frames(_chunk_frames(model, qpos))
-    full = (n // chunk) * chunk
-    blocks = jax.lax.map(lambda q: _chunk_frames(model, q), qpos[:full].reshape(n // chunk, chunk, model.nq))
-    frames = blocks.reshape((full,) + blocks.shape[2:])
-    if full < n:
-        frames = jnp.concatenate([frames, _chunk_frames(model, qpos[full:])])
-    return _split_frames(frames)
-
-
-def _chunk_frames(model: KinematicTree, qpos: jax.Array) -> jax.Array:
-    """(n, nbody, 7) frames of qpos (n, nq), computed batch-innermost."""
-    return jnp.moveaxis(_body_frames(model, qpos.T), -1, 0)
-
-
-def _split_frames(frames: jax.Array) -> tuple[jax.Array, jax.Array]:
-    return frames[..., :3], frames[..., 3:]
-
-
-def _check_qpos(model: KinematicTree, qpos, batched: bool) -> jax.Array:
     qpos = jnp.asarray(qpos)
-    want = "(n, %d)" % model.nq if batched else "(%d,)" % model.nq
-    if qpos.ndim != (2 if batched else 1) or qpos.shape[-1] != model.nq:
-        raise ValueError(f"qpos must have shape {want} for {model.mjcf_path}, got {qpos.shape}")
+    if qpos.ndim != 2:
+        raise ValueError(f"qpos must have shape (n, {model.nq}), got {qpos.shape}")
+    return jax.lax.map(lambda q: forward_kinematics(model, q), qpos, batch_size=min(chunk, max(qpos.shape[0], 1)))
+
+
+def _check_qpos(model: KinematicTree, qpos) -> jax.Array:
+    qpos = jnp.asarray(qpos)
+    if qpos.shape != (model.nq,):
+        raise ValueError(f"qpos must have shape ({model.nq},) for {model.mjcf_path}, got {qpos.shape}")
     if not jnp.issubdtype(qpos.dtype, jnp.floating):
         raise TypeError(f"qpos must be a floating-point array, got {qpos.dtype}")
     for b, joints in enumerate(model.body_jntids):
@@ -104,78 +88,73 @@ def _check_qpos(model: KinematicTree, qpos, batched: bool) -> jax.Array:
 
 
 def _body_frames(model: KinematicTree, qpos: jax.Array) -> jax.Array:
-    """World frames (nbody, 7, *S) = [pos (3), quat (4)] of qpos (nq, *S) ((nq,) for one configuration).
+    """World frames (nbody, 7) = [pos (3), quat (4)] of one configuration qpos (nq,).
 
     Every body's frame relative to its parent (``_local_frames``) is computed
     for all bodies at once; a scan in MuJoCo's body order (parents first)
     then composes each with its parent's world frame. The scan body is
     compiled once, so compile time does not grow with the number of bodies.
     """
-    local = _local_frames(model, qpos)  # (nbody, 7, *S)
+    local = _local_frames(model, qpos)  # (nbody, 7)
     world = jnp.zeros_like(local).at[0, 3].set(1.0)  # body 0 is the world: identity
 
     def compose(world, body):
         b, parent, frame = body
-        parent_frame = jax.lax.dynamic_index_in_dim(world, parent, keepdims=False)
-        pos, quat = _split(parent_frame)
+        pos, quat = _split(jax.lax.dynamic_index_in_dim(world, parent, keepdims=False))
         local_pos, local_quat = _split(frame)
         new_pos = _add(pos, _qrot(quat, local_pos))
         new_quat = _qnormalize(_qmul(quat, local_quat))
         return jax.lax.dynamic_update_index_in_dim(world, jnp.stack(new_pos + new_quat), b, 0), None
 
-    bodies = np.arange(1, model.nbody)
+    bodies = np.arange(1, model.nbody, dtype=np.int32)
     parents = np.asarray(model.body_parentid[1:], dtype=np.int32)
     world, _ = jax.lax.scan(compose, world, (bodies, parents, local[1:]))
     return world
 
 
 def _local_frames(model: KinematicTree, qpos: jax.Array) -> jax.Array:
-    """Each body's frame in its parent's frame, joint motion included: (nbody, 7, *S).
+    """Each body's frame in its parent's frame, joint motion included: (nbody, 7).
 
-    Hinge (axis a, anchor c, half angle t/2 with cos C, sin S): the local
+    Hinge (axis a, anchor c, half angle with cos C, sin S): the local
     rotation is ``bq (C, S a) = C bq + S (bq (0, a))`` and the local offset
-    ``bp + R(bq) (c - R(t) c) = bp - 2 S C R(bq)(a x c) - 2 S^2 R(bq)(a x (a x c))``
+    ``bp + R(bq) (c - R c) = bp - 2 S C R(bq)(a x c) - 2 S^2 R(bq)(a x (a x c))``
     (rotation about the anchor, as ``mj_kinematics``). Slide: ``bp + d R(bq) a``.
     Ball: ``bq q`` about the anchor. Free: ``qpos`` itself (its body's parent is the world).
     """
     dtype = qpos.dtype
-    batch = qpos.shape[1:]
     kind, adr, jnt = _body_joints(model)
-    dq = jnp.concatenate([qpos - _expand(model.qpos0.astype(dtype), batch), jnp.zeros((1,) + batch, dtype)])
+    dq = jnp.concatenate([qpos - model.qpos0.astype(dtype), jnp.zeros(1, dtype)])  # dq[nq] = 0: no joint
     bq, bp = model.body_quat.astype(dtype), model.body_pos.astype(dtype)
-    axis = jnp.where((jnt >= 0)[:, None], model.jnt_axis.astype(dtype)[np.maximum(jnt, 0)], 0.0)
-    anchor = jnp.where((jnt >= 0)[:, None], model.jnt_pos.astype(dtype)[np.maximum(jnt, 0)], 0.0)
-    # Per-body constants (nbody, 4) / (nbody, 3), independent of qpos.
+    has = (jnt >= 0)[:, None]
+    axis = jnp.where(has, model.jnt_axis.astype(dtype)[np.maximum(jnt, 0)], 0.0)
+    anchor = jnp.where(has, model.jnt_pos.astype(dtype)[np.maximum(jnt, 0)], 0.0)
     bq_axis = quat_mul(bq, jnp.concatenate([jnp.zeros_like(axis[:, :1]), axis], axis=-1))
     u1 = -2.0 * quat_rotate(bq, jnp.cross(axis, anchor))
     u2 = -2.0 * quat_rotate(bq, jnp.cross(axis, jnp.cross(axis, anchor)))
     u3 = quat_rotate(bq, axis)
 
-    half = 0.5 * dq[np.where(kind == JointType.HINGE, adr, model.nq)]  # (nbody, *S); 0 without a hinge
-    c, s = jnp.cos(half)[:, None], jnp.sin(half)[:, None]  # (nbody, 1, *S)
+    half = 0.5 * dq[np.where(kind == JointType.HINGE, adr, model.nq)][:, None]  # (nbody, 1)
+    c, s = jnp.cos(half), jnp.sin(half)
     slide = dq[np.where(kind == JointType.SLIDE, adr, model.nq)][:, None]
-    local_quat = c * _expand(bq, batch) + s * _expand(bq_axis, batch)
-    local_pos = _expand(bp, batch) + (s * c) * _expand(u1, batch) + (s * s) * _expand(u2, batch) + slide * _expand(u3, batch)
-    frames = jnp.concatenate([local_pos, local_quat], axis=1)  # (nbody, 7, *S)
+    local_quat = c * bq + s * bq_axis
+    local_pos = bp + (s * c) * u1 + (s * s) * u2 + slide * u3
+    frames = jnp.concatenate([local_pos, local_quat], axis=1)  # (nbody, 7)
     for b in np.flatnonzero((kind == JointType.BALL) | (kind == JointType.FREE)):
-        frames = frames.at[b].set(_ball_or_free_frame(kind[b], adr[b], qpos, bp[b], bq[b], anchor[b], batch))
+        frames = frames.at[b].set(_ball_or_free_frame(kind[b], adr[b], qpos, bp[b], bq[b], anchor[b]))
     return frames
 
 
-def _ball_or_free_frame(kind, adr, qpos, bp, bq, anchor, batch):
-    """Local frame (7, *S) of a body with a free or a ball joint."""
+def _ball_or_free_frame(kind, adr, qpos, bp, bq, anchor):
+    """Local frame (7,) of a body with a free or a ball joint."""
     if kind == JointType.FREE:
-        return jnp.concatenate([qpos[adr : adr + 3], _normalize_rows(qpos[adr + 3 : adr + 7])])
-    q = _normalize_rows(qpos[adr : adr + 4])  # (4, *S)
-    quat = _qmul(tuple(_expand(bq, batch)), tuple(q))
-    a = tuple(_expand(anchor, batch))
-    bpe = tuple(_expand(bp, batch))
-    offset = _qrot(tuple(_expand(bq, batch)), _sub(a, _qrot(tuple(q), a)))
-    return jnp.stack(_add(bpe, offset) + quat)
+        return jnp.concatenate([qpos[adr : adr + 3], quat_normalize(qpos[adr + 3 : adr + 7])])
+    q = quat_normalize(qpos[adr : adr + 4])
+    offset = quat_rotate(bq, anchor - quat_rotate(q, anchor))
+    return jnp.concatenate([bp + offset, quat_mul(bq, q)])
 
 
 def _body_joints(model: KinematicTree):
-    """Static per-body joint kind (-1 none), qpos address and joint id (-1 none), each (nbody,)."""
+    """Static per-body joint kind (-1 none), qpos address (nq: none) and joint id (-1 none), each (nbody,)."""
     kind = np.full(model.nbody, -1)
     adr = np.full(model.nbody, model.nq)
     jnt = np.full(model.nbody, -1)
@@ -185,30 +164,16 @@ def _body_joints(model: KinematicTree):
     return kind, adr, jnt
 
 
-def _expand(values: jax.Array, batch: tuple) -> jax.Array:
-    """values (..., k) -> (..., k, 1, ..., 1) broadcastable against a trailing batch shape."""
-    return values.reshape(values.shape + (1,) * len(batch))
-
-
-def _normalize_rows(q: jax.Array) -> jax.Array:
-    """q (4, *S) scaled to unit norm along axis 0."""
-    return q * jax.lax.rsqrt(jnp.sum(q * q, axis=0, keepdims=True))
-
-
-# Quaternion algebra on component tuples (w, x, y, z) / (x, y, z) whose
-# entries have the batch shape; the same formulas as ``rotations.quat_mul``
-# / ``quat_rotate`` / ``quat_normalize`` with the component axis first, so
-# a batch stays the innermost, contiguous axis.
+# Quaternion algebra on component tuples (w, x, y, z) / (x, y, z) of
+# scalars, for the scan step: the same formulas as ``rotations.quat_mul`` /
+# ``quat_rotate`` / ``quat_normalize``; under vmap every component is one
+# contiguous (batch,) vector.
 def _split(frame):
     return tuple(frame[k] for k in range(3)), tuple(frame[k] for k in range(3, 7))
 
 
 def _add(a, b):
     return tuple(x + y for x, y in zip(a, b))
-
-
-def _sub(a, b):
-    return tuple(x - y for x, y in zip(a, b))
 
 
 def _scale(v, s):

@@ -92,6 +92,40 @@ def test_batch_layout_equals_vmap():
     np.testing.assert_allclose(np.asarray(xquat), np.asarray(kin.xquat), atol=1e-14)
 
 
+_ALL_JOINT_KINDS = """
+<mujoco><worldbody>
+  <body name="free" pos="0.1 0 0.3"><freejoint/><geom size="0.02"/>
+    <body name="ball" pos="0 0.1 0" quat="0.9 0.1 0.3 0.2"><joint type="ball" pos="0.01 0.02 -0.03"/><geom size="0.02"/>
+      <body name="slide" pos="0.05 0 0" euler="0.3 -0.2 0.1"><joint type="slide" axis="0.3 0.4 0.5"/><geom size="0.02"/>
+        <body name="hinge" pos="0 0 0.07" euler="0.1 0.5 -0.4"><joint axis="1 1 0" pos="0.02 -0.01 0.03" ref="0.2"/>
+          <geom size="0.02"/><site name="tip" pos="0.03 0 0.01" quat="0.8 0.2 0.4 0.1"/>
+          <body name="fixed" pos="0.02 0.03 0.04" quat="0.5 0.5 -0.5 0.5"><geom size="0.01"/></body>
+        </body></body></body></body>
+  <body name="hinge_on_world" pos="-0.2 0 0"><joint axis="0 0 1" pos="0.05 0 0"/><geom size="0.02"/></body>
+</worldbody></mujoco>
+"""
+
+
+def test_every_joint_kind_matches_mujoco(tmp_path):
+    """Free, ball, slide, hinge with anchor and reference angle, fixed bodies: vs mj_kinematics."""
+    path = tmp_path / "joints.xml"
+    path.write_text(_ALL_JOINT_KINDS)
+    model = robots.load_mjcf(path)
+    m = mujoco.MjModel.from_xml_path(str(path))
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(9)
+    qpos = rng.normal(size=(5, m.nq))  # unnormalised quaternions: both sides normalise
+    fk = jax.jit(jax.vmap(K.frames, in_axes=(None, 0)))
+    kin = fk(model, jnp.asarray(qpos))
+    for i in range(5):
+        d.qpos[:] = qpos[i]
+        mujoco.mj_kinematics(m, d)
+        np.testing.assert_allclose(np.asarray(kin.xpos[i]), d.xpos, atol=POS_TOL_F64)
+        assert _same_up_to_sign(np.asarray(kin.xquat[i]), d.xquat).max() < ROT_TOL_F64
+        np.testing.assert_allclose(np.asarray(kin.site_xpos[i]), d.site_xpos, atol=POS_TOL_F64)
+        np.testing.assert_allclose(np.asarray(kin.site_xmat[i]).reshape(-1, 9), d.site_xmat, atol=ROT_TOL_F64)
+
+
 def _pk_chain(path):
     import pytorch_kinematics as pk
     import pytorch_kinematics.mjcf as pk_mjcf
