@@ -57,6 +57,9 @@ from edgs_kernels.ur5 import UR5_DH, UR5_Q_LOWER, UR5_Q_UPPER, UR5E_DH, URDH, ur
 # ``sdf`` is the query function (the issue's ``kernels.sdf(field, points)``); import the
 # module's other names with ``from edgs_kernels.sdf import ...``.
 from edgs_kernels.sdf import SDFField, point_triangle_distance_sq, sdf, sdf_and_normal, sdf_normal
+from edgs_kernels.hand_points import HandPoints, hand_points, points_in_hand
+from edgs_kernels.closing import Closing, PlacedField, close_hand, placed_field
+from edgs_kernels.intersection import Intersection, ThumbCurve, intersection_features, thumb_contact_curve
 
 __all__ = [
     "rotations",
@@ -115,4 +118,15 @@ __all__ = [
     "trajectory_costs",
     "straight_line",
     "motion_cost",
+    "HandPoints",
+    "hand_points",
+    "points_in_hand",
+    "PlacedField",
+    "placed_field",
+    "Closing",
+    "close_hand",
+    "Intersection",
+    "intersection_features",
+    "ThumbCurve",
+    "thumb_contact_curve",
 ]

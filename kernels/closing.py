@@ -1,0 +1,302 @@
+"""Finger closing: each finger's workspace curve intersected with an object's distance field.
+
+The paper's finger workspaces W_total (a 1-DoF curve per finger, the
+thumb's 2-DoF patch) meet the object surface O in the contacts S. Here,
+for one wrist pose and a pre-shape ``h_pre`` (nu,):
+
+1. The thumb rotation (every actuator outside ``points.closing``) stays at
+   its pre-shape value: the thumb is first swung to its place on the patch,
+   then bends like a finger.
+2. Every closing actuator c moves from ``h_pre[c]`` to 1 (fully closed);
+   the coupled joints follow by ``hand_qpos``. Its clearance is
+   ``min over the points of its links of sdf(point) - radius`` (capsules
+   as axis points with their radius, ``kernels.hand_points``).
+3. The clearance is evaluated on a fixed grid of ``steps`` closing values
+   (all fingers at once, one vectorised FK per grid value); the first grid
+   value with clearance <= 0 brackets the first contact, and ``refine``
+   bisection steps shrink the bracket. The result is the bracket's open
+   side (clearance > 0, within ``(1 - h_pre) / (steps - 1) / 2**refine`` of
+   the touching value), so a finger never ends inside the object. A thin
+   feature crossed within one grid step (about 3 mm of fingertip travel at
+   32 steps) is missed.
+4. A finger that reaches 1 without touching is inactive (its h = 1). A
+   finger already touching at its pre-shape stays there, active.
+
+Contacts (budget: one per closing actuator, in ``points.closing`` order; for
+the Inspire hand 5: little, ring, middle, index, thumb): the finger's point of
+least clearance at the result, projected onto the surface,
+``c = p - sdf(p) n`` with ``n`` the field's outward unit normal at p; the
+inward normal is ``-n``. Penetration depths (m, >= 0): of every sample
+point (palm, thumb base and all links) into the object at the result and at
+the pre-shape, and into the table (world z = 0) at the result.
+
+The object: ``PlacedField(field, pos, quat)``, an ``SDFField`` in its own
+frame placed in the world at (pos (3,), quat (4,) wxyz); ``placed_field``
+with no pose gives a field already in world coordinates (e.g. a cloud field
+built from world-frame points). Everything follows the dtype of the wrist
+position. One pose per call; batch with ``jax.vmap`` (the field, hand and
+points with ``in_axes=None``); jit at the caller, with ``steps`` and
+``refine`` static. The result ``h`` is piecewise constant in the pose (no
+useful gradient); contacts are differentiable in the pose at fixed h.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from edgs_kernels.hand import hand_qpos
+from edgs_kernels.hand_points import HandPoints, points_in_hand
+from edgs_kernels.kinematic_tree import KinematicTree
+from edgs_kernels.kinematics import forward_kinematics
+from edgs_kernels.rotations import quat_to_mat, rotvec_to_mat
+from edgs_kernels.sdf import SDFField, sdf, sdf_and_normal
+
+DEFAULT_STEPS = 32  # closing values on the grid (the first is the pre-shape, the last 1)
+DEFAULT_REFINE = 6  # bisection steps on the first crossing
+_FAR = 1e3  # m, clearance of "no point" (masked-out group members)
+_TINY_CURVATURE = 1e-12  # m, least second difference of the clearance for a sub-sample refinement
+_SURFACE_STEPS = 2  # Newton steps moving a projected contact onto the field's zero level
+
+
+class PlacedField(NamedTuple):
+    """An object's distance field placed in the world.
+
+    field: ``SDFField`` in the object's frame; pos (3,) m, quat (4,) wxyz:
+    the object frame's pose in the world.
+    """
+
+    field: SDFField
+    pos: jax.Array
+    quat: jax.Array
+
+
+def placed_field(field: SDFField, pos=None, quat=None) -> PlacedField:
+    """``PlacedField`` of ``field`` at (pos (3,), quat (4,)); default: the identity (world coordinates)."""
+    dtype = field.origin.dtype
+    pos = jnp.zeros(3, dtype) if pos is None else jnp.asarray(pos)
+    quat = jnp.array([1.0, 0.0, 0.0, 0.0], dtype) if quat is None else jnp.asarray(quat)
+    if pos.shape != (3,) or quat.shape != (4,):
+        raise ValueError(f"placed_field needs pos (3,) and quat (4,) wxyz; got {pos.shape} and {quat.shape}")
+    return PlacedField(field, pos, quat)
+
+
+class Closing(NamedTuple):
+    """Result of ``close_hand`` for one wrist pose (C = len(points.closing) contacts).
+
+    h: (nu,) actuator values in [0, 1] at first contact (the input's thumb rotation kept).
+    contact_pos: (C, 3) world m, on the object surface; contact_normal: (C, 3)
+    inward unit normals (into the object), world; contact_active: (C,) bool,
+    the finger touches; contact_geom: (C,) int32 hand geom of the touching
+    point; clearance: (C,) m, each finger's clearance at the result (~0 when
+    active). penetration_object / penetration_table: () m >= 0 at the result;
+    initial_penetration: () m >= 0 into the object at the pre-shape;
+    starts_inside: () bool, initial_penetration > 0 (an invalid candidate).
+    """
+
+    h: jax.Array
+    contact_pos: jax.Array
+    contact_normal: jax.Array
+    contact_active: jax.Array
+    contact_geom: jax.Array
+    clearance: jax.Array
+    penetration_object: jax.Array
+    penetration_table: jax.Array
+    initial_penetration: jax.Array
+    starts_inside: jax.Array
+
+
+class _Frame(NamedTuple):
+    """Hand frame in the world (R (3, 3), t (3,)) and in the field's frame (R, t)."""
+
+    R_world: jax.Array
+    t_world: jax.Array
+    R_field: jax.Array
+    t_field: jax.Array
+
+
+def _frames(scene: PlacedField, wrist_pos: jax.Array, wrist_rot: jax.Array) -> _Frame:
+    dtype = wrist_pos.dtype
+    R_wh = rotvec_to_mat(wrist_rot) if wrist_rot.shape == (3,) else wrist_rot.astype(dtype)
+    R_wf = quat_to_mat(scene.quat.astype(dtype))
+    t_wf = scene.pos.astype(dtype)
+    return _Frame(R_wh, wrist_pos, R_wf.T @ R_wh, R_wf.T @ (wrist_pos - t_wf))
+
+
+def _check(hand: KinematicTree, points: HandPoints, wrist_pos, wrist_rot, h_pre) -> None:
+    if wrist_pos.shape != (3,) or wrist_rot.shape not in ((3,), (3, 3)):
+        raise ValueError(
+            f"wrist_pos must be (3,) and wrist_rot a rotation vector (3,) or matrix (3, 3); "
+            f"got {wrist_pos.shape} and {wrist_rot.shape}"
+        )
+    if h_pre.shape != (hand.nu,):
+        raise ValueError(f"h_pre must have shape ({hand.nu},) (actuators {hand.actuator_names}), got {h_pre.shape}")
+    if not jnp.issubdtype(wrist_pos.dtype, jnp.floating):
+        raise TypeError(f"wrist_pos must be floating point, got {wrist_pos.dtype}")
+    if max(points.body) >= hand.nbody or len(points.closing) == 0:
+        raise ValueError(f"{points!r} does not belong to {hand!r}")
+
+
+def _hand_points(hand, points, h, index) -> jax.Array:
+    """Hand-frame positions (len(index), 3) of the sample points ``index`` at actuator values h (nu,)."""
+    xpos, xquat = forward_kinematics(hand, hand_qpos(hand, h))
+    return points_in_hand(points, xpos, xquat, index)
+
+
+def _group_min(values: jax.Array, mask: np.ndarray) -> tuple[jax.Array, jax.Array]:
+    """Per group g, min and argmin of values (n,) over mask[g] (G, n): (G,), (G,) int."""
+    masked = jnp.where(mask, values[None, :], _FAR)
+    return jnp.min(masked, axis=1), jnp.argmin(masked, axis=1)
+
+
+def _finger_clearance(hand, points, field, frame, h, moving, mask) -> jax.Array:
+    """(C,) clearance of each closing finger at actuator values h (nu,)."""
+    p_field = _hand_points(hand, points, h, moving) @ frame.R_field.T + frame.t_field[None, :]
+    clearance = sdf(field, p_field) - points.radius[moving].astype(h.dtype)
+    return _group_min(clearance, mask)[0]
+
+
+def _with_closing(h_pre: jax.Array, closing: np.ndarray, values: jax.Array) -> jax.Array:
+    """h (nu,): h_pre with the closing actuators set to values (C,)."""
+    return h_pre.at[closing].set(values)
+
+
+def _first_contact(hand, points, field, frame, h_pre, moving, mask, steps, refine):
+    """Closing values (C,) at first contact (1 where none), active (C,), clearance at the pre-shape (C,).
+
+    One loop of ``steps + refine`` evaluations (one compiled clearance
+    evaluation, so compile time stays small): iterations ``i < steps`` scan
+    the grid ``h_pre + (1 - h_pre) i / (steps - 1)`` and record each finger's
+    first touching value and the one before it; the later iterations bisect
+    that bracket.
+    """
+    closing = np.asarray(points.closing)
+    start = h_pre[closing]  # (C,)
+    dtype = h_pre.dtype
+
+    def grid(i):
+        return start + (1.0 - start) * (i.astype(dtype) / (steps - 1))
+
+    def body(i, state):
+        lo, hi, found, initial = state
+        scanning = i < steps
+        x = jnp.where(scanning, grid(i), 0.5 * (lo + hi))
+        clearance = _finger_clearance(hand, points, field, frame, _with_closing(h_pre, closing, x), moving, mask)
+        touching = clearance <= 0.0
+        first = scanning & touching & ~found
+        lo_scan = jnp.where(first, grid(jnp.maximum(i - 1, 0)), lo)
+        hi_scan = jnp.where(first, x, hi)
+        lo_bisect = jnp.where(found & ~touching, x, lo)
+        hi_bisect = jnp.where(found & touching, x, hi)
+        initial = jnp.where(i == 0, clearance, initial)
+        return (jnp.where(scanning, lo_scan, lo_bisect), jnp.where(scanning, hi_scan, hi_bisect),
+                found | first, initial)
+
+    ones = jnp.ones_like(start)
+    lo, _, found, initial = jax.lax.fori_loop(0, steps + refine, body, (ones, ones, ones < 0.0, ones))
+    return lo, found, initial
+
+
+def close_hand(
+    hand: KinematicTree,
+    points: HandPoints,
+    scene: PlacedField,
+    wrist_pos: jax.Array,
+    wrist_rot: jax.Array,
+    h_pre: jax.Array,
+    steps: int = DEFAULT_STEPS,
+    refine: int = DEFAULT_REFINE,
+) -> Closing:
+    """Close every finger of one hand pose onto the object until first contact (module docstring).
+
+    hand: the hand's ``KinematicTree`` (root body at the origin = wrist mount).
+    points: ``hand_points(hand)``. scene: ``PlacedField`` of the object.
+    wrist_pos (3,) m, wrist_rot (3,) rotation vector or (3, 3) matrix: the
+    root body's pose in the world. h_pre (nu,) in [0, 1]: the pre-shape
+    (thumb rotation included). steps >= 2, refine >= 0: static ints.
+    """
+    wrist_pos, wrist_rot, h_pre = jnp.asarray(wrist_pos), jnp.asarray(wrist_rot), jnp.asarray(h_pre)
+    _check(hand, points, wrist_pos, wrist_rot, h_pre)
+    if int(steps) < 2 or int(refine) < 0:
+        raise ValueError(f"close_hand needs steps >= 2 and refine >= 0; got steps={steps}, refine={refine}")
+    dtype = wrist_pos.dtype
+    h_pre = jnp.clip(h_pre.astype(dtype), 0.0, 1.0)
+    frame = _frames(scene, wrist_pos, wrist_rot)
+    moving, static = points.moving, points.static
+    finger = points.moving_finger()
+    mask = finger[None, :] == np.arange(len(points.closing))[:, None]  # (C, Pm)
+    closed, active, initial_fingers = _first_contact(hand, points, scene.field, frame, h_pre, moving, mask,
+                                                     int(steps), int(refine))
+    h = _with_closing(h_pre, np.asarray(points.closing), closed)
+    static_object, static_table = _static_clearance(hand, points, scene.field, frame, h_pre, static)
+    contact = _contacts(hand, points, scene, frame, h, moving, mask)
+    initial = jnp.maximum(-jnp.minimum(jnp.min(initial_fingers), static_object), 0.0)
+    return Closing(
+        h=h,
+        contact_pos=contact.pos,
+        contact_normal=contact.normal,
+        contact_active=active,
+        contact_geom=contact.geom,
+        clearance=contact.clearance,
+        penetration_object=jnp.maximum(-jnp.minimum(jnp.min(contact.clearance), static_object), 0.0),
+        penetration_table=jnp.maximum(-jnp.minimum(contact.table, static_table), 0.0),
+        initial_penetration=initial,
+        starts_inside=initial > 0.0,
+    )
+
+
+def _static_clearance(hand, points, field, frame, h, static) -> tuple[jax.Array, jax.Array]:
+    """Least clearance () m of the static points (palm, thumb base) to the object and to the table z = 0."""
+    if len(static) == 0:
+        far = jnp.asarray(_FAR, h.dtype)
+        return far, far
+    p_hand = _hand_points(hand, points, h, static)
+    radius = points.radius[static].astype(h.dtype)
+    object_clearance = sdf(field, p_hand @ frame.R_field.T + frame.t_field[None, :]) - radius
+    table_clearance = (p_hand @ frame.R_world.T + frame.t_world[None, :])[:, 2] - radius
+    return jnp.min(object_clearance), jnp.min(table_clearance)
+
+
+class _Contacts(NamedTuple):
+    pos: jax.Array  # (C, 3) world, on the surface
+    normal: jax.Array  # (C, 3) inward, world
+    geom: jax.Array  # (C,) int32
+    clearance: jax.Array  # (C,) m
+    table: jax.Array  # () m, least table clearance of the moving points
+
+
+def _contacts(hand, points, scene, frame, h, moving, mask) -> _Contacts:
+    """Each finger's touching point at h (nu,) on the surface, with its normal, and the table clearance.
+
+    The finger's sample of least clearance is refined along its capsule axis
+    (the vertex of the parabola through it and its two axis neighbours), then
+    projected onto the surface (``p - sdf(p) n``) and moved onto the field's
+    zero level by ``_SURFACE_STEPS`` Newton steps along the local normal.
+    """
+    p_hand = _hand_points(hand, points, h, moving)  # (Pm, 3)
+    radius = points.radius[moving].astype(h.dtype)
+    p_field = p_hand @ frame.R_field.T + frame.t_field[None, :]
+    clearance = sdf(scene.field, p_field) - radius
+    _, which = _group_min(clearance, mask)  # (C,) indices into moving
+    prev = jnp.asarray(np.searchsorted(moving, np.asarray(points.prev)[moving]))[which]
+    after = jnp.asarray(np.searchsorted(moving, np.asarray(points.next)[moving]))[which]
+    f_prev, f_mid, f_next = clearance[prev], clearance[which], clearance[after]
+    curvature = f_prev - 2.0 * f_mid + f_next
+    interior = (prev != which) & (after != which) & (curvature > _TINY_CURVATURE)
+    shift = jnp.where(interior, jnp.clip(0.5 * (f_prev - f_next) / jnp.where(interior, curvature, 1.0), -1.0, 1.0), 0.0)
+    p_touch = p_field[which] + shift[:, None] * 0.5 * (p_field[after] - p_field[prev])  # (C, 3)
+    distance, outward = sdf_and_normal(scene.field, p_touch)
+
+    def newton(_, x):
+        d, n = sdf_and_normal(scene.field, x)
+        return x - d[:, None] * n
+
+    on_surface = jax.lax.fori_loop(0, _SURFACE_STEPS, newton, p_touch - distance[:, None] * outward)  # field frame
+    R_wf = quat_to_mat(scene.quat.astype(h.dtype))
+    table = jnp.min((p_hand @ frame.R_world.T + frame.t_world[None, :])[:, 2] - radius)
+    geom = jnp.asarray(np.asarray(points.geom)[moving], jnp.int32)[which]
+    contact_pos = on_surface @ R_wf.T + scene.pos.astype(h.dtype)[None, :]
+    return _Contacts(contact_pos, -(outward @ R_wf.T), geom, distance - radius[which], table)
