@@ -103,13 +103,15 @@ def _body_frames(model: KinematicTree, qpos: jax.Array) -> jax.Array:
         pos, quat = _split(jax.lax.dynamic_index_in_dim(world, parent, keepdims=False))
         local_pos, local_quat = _split(frame)
         new_pos = _add(pos, _qrot(quat, local_pos))
-        new_quat = _qnormalize(_qmul(quat, local_quat))
+        new_quat = _qmul(quat, local_quat)  # unit up to rounding; normalised once below
         return jax.lax.dynamic_update_index_in_dim(world, jnp.stack(new_pos + new_quat), b, 0), None
 
     bodies = np.arange(1, model.nbody, dtype=np.int32)
     parents = np.asarray(model.body_parentid[1:], dtype=np.int32)
     world, _ = jax.lax.scan(compose, world, (bodies, parents, local[1:]))
-    return world
+    # Normalising once here instead of in every step saves a third of the step's work.
+    quat = world[:, 3:]
+    return jnp.concatenate([world[:, :3], quat * jax.lax.rsqrt(jnp.sum(quat * quat, axis=1, keepdims=True))], axis=1)
 
 
 def _local_frames(model: KinematicTree, qpos: jax.Array) -> jax.Array:
@@ -166,7 +168,7 @@ def _body_joints(model: KinematicTree):
 
 # Quaternion algebra on component tuples (w, x, y, z) / (x, y, z) of
 # scalars, for the scan step: the same formulas as ``rotations.quat_mul`` /
-# ``quat_rotate`` / ``quat_normalize``; under vmap every component is one
+# ``quat_rotate``; under vmap every component is one
 # contiguous (batch,) vector.
 def _split(frame):
     return tuple(frame[k] for k in range(3)), tuple(frame[k] for k in range(3, 7))
@@ -200,11 +202,6 @@ def _qrot(q, v):
     u = q[1:]
     t = _scale(_cross(u, v), 2.0)
     return _add(_add(v, _scale(t, q[0])), _cross(u, t))
-
-
-def _qnormalize(q):
-    inv = jax.lax.rsqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    return _scale(q, inv)
 
 
 def geom_frames(model: KinematicTree, xpos: jax.Array, xquat: jax.Array) -> tuple[jax.Array, jax.Array]:
