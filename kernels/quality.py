@@ -1,0 +1,176 @@
+"""Grasp quality from contact wrenches: epsilon, force closure, a smooth surrogate.
+
+One grasp per call (``wrenches`` (k, 6), e.g. from :func:`contact_wrenches`);
+batch with ``jax.vmap``. Float32 and float64 follow the input.
+
+Definitions (``design.md``). H = conv(w_1..w_k) is the grasp wrench space (L1).
+Force closure: the origin lies strictly inside H. Epsilon (Ferrari-Canny, L1):
+the radius of the largest origin-centred ball inside H, i.e. the smallest facet
+offset of H. Here epsilon is *signed*: outside H it is minus the distance from
+the origin to H. Both cases are one formula,
+
+    epsilon = min over unit u of  h(u),   h(u) = max_i w_i . u  (support function),
+
+so the value is continuous across the boundary of force closure and tells a
+refiner how far a grasp is from closing.
+
+Algorithm (measured on random 3-5 contact grasps; see the benchmark
+``experiments/bench_quality.py`` for the full sweep):
+- Outside H, the minimiser is u = -x*/|x*| with x* the point of H nearest the
+  origin, a convex QP solved exactly by Wolfe's min-norm-point method
+  (``_min_norm.py``).
+- Inside H, epsilon = 1/max{|y| : W y <= 1}, the farthest vertex of the polar
+  polytope, a non-convex problem. ``_polar_walk.py`` walks vertex to vertex (a
+  simplex-style tableau, best-neighbour pivots) from ``num_starts`` start
+  directions. A walk ends at a local maximum; single walks reached the global
+  one 71-75% of the time, best-neighbour pivots beat steepest-multiplier
+  (Dantzig) pivots (47% for one walk), and misses were close to independent
+  across start directions: with 8 starts, 99.7-99.9% of closed grasps were
+  exact to 1e-6 (rest: <= 6% high). Starts are u_s = M^-1 W^T c_s for fixed
+  random c_s, M = W^T W / k, so the whole computation is frame-equivariant (a
+  rigidly moved grasp gives the same epsilon up to rounding, even where a walk
+  misses the global vertex).
+- Every candidate direction u (walk results, recession rays, -x*/|x*|) gives
+  h(u) >= epsilon, and epsilon is returned as the least h(u): an upper bound
+  that is exact when a walk reaches the farthest vertex.
+- Alternatives measured and rejected: qhull facet enumeration (exact, ~1,700
+  facets and 6.5-7 ms per 40-wrench grasp); direction sampling (an upper bound,
+  72% high at the median with 256 directions and smoothed descent);
+  an expanding polytope (EPA) in 6-D, simulated with qhull: exact in 5.6
+  iterations on average but its inner hull already has 352 facets on average
+  (1,417 max), far too many for fixed-size batched buffers.
+
+Force closure is ``epsilon > tol`` with tol = 128 machine epsilons times the
+largest wrench norm. This equals the LP test wherever |epsilon| exceeds the
+tolerance band: outside H Wolfe's distance is exact; on or near the boundary a
+walk meets an unbounded polar direction d (W d <= 0, so h(d) <= 0); inside,
+every candidate is an upper bound, so a true epsilon above tol is never
+reported below it.
+
+Gradients: ``epsilon`` differentiates as h(u*) with the minimising direction u*
+held fixed (Danskin / envelope theorem): exact almost everywhere. For smooth,
+everywhere-finite gradients use :func:`epsilon_surrogate`.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from edgs_kernels._gws_solver import MAX_STARTS, directions_fn
+
+DEFAULT_BUDGET = 96  # pivot steps of the polar walks per grasp
+DEFAULT_TEMPERATURE = 1e-3  # wrench units (unit normal force; torques divided by L)
+_FC_TOL = 128.0  # machine epsilons of the largest wrench norm
+
+
+def _check(wrenches) -> jnp.ndarray:
+    wrenches = jnp.asarray(wrenches)
+    if wrenches.ndim != 2 or wrenches.shape[-1] != 6 or wrenches.shape[0] < 1:
+        raise ValueError(f"wrenches must be (k, 6) with k >= 1 for one grasp (vmap for batches); got {wrenches.shape}")
+    if not jnp.issubdtype(wrenches.dtype, jnp.floating):
+        wrenches = wrenches.astype(jnp.float32)
+    return wrenches
+
+
+def candidate_directions(wrenches: jnp.ndarray, budget: int = DEFAULT_BUDGET) -> jnp.ndarray:
+    """Directions whose support values bound epsilon from above, (4, 6) unit rows.
+
+    wrenches: (k, 6). budget: static pivot steps of the polar walks. Rows: the
+    farthest polar vertex the walks reached, the last walk's point, a recession
+    direction where the polar is unbounded (else a repeat), and -x*/|x*| for
+    the point x* of the hull nearest the origin. Constant for autodiff. Under
+    ``jax.vmap`` the whole batch goes to the batch-last solver in one call
+    (``custom_vmap``).
+    """
+    wrenches = jax.lax.stop_gradient(_check(wrenches))
+    if int(budget) < 1:
+        raise ValueError(f"budget must be an int >= 1 (pivot steps), got {budget!r}")
+    return jax.lax.stop_gradient(directions_fn(MAX_STARTS, int(budget))(wrenches))
+
+
+def support(wrenches: jnp.ndarray, directions: jnp.ndarray) -> jnp.ndarray:
+    """Support function h(u) = max_i w_i . u of the wrench set; directions (m, 6) -> (m,)."""
+    return jnp.max(jnp.sum(wrenches[:, None, :] * directions[None, :, :], axis=-1), axis=0)
+
+
+def epsilon(wrenches: jnp.ndarray, budget: int = DEFAULT_BUDGET) -> jnp.ndarray:
+    """Signed Ferrari-Canny epsilon (L1) of one grasp, ().
+
+    wrenches: (k, 6). > 0: force closure, the radius of the largest
+    origin-centred ball in the hull; <= 0: minus the distance from the origin to
+    the hull. budget: static pivot steps of the polar walks (module docs).
+    """
+    wrenches = _check(wrenches)
+    return jnp.min(support(wrenches, candidate_directions(wrenches, budget)))
+
+
+def force_closure_tolerance(wrenches: jnp.ndarray) -> jnp.ndarray:
+    """Epsilon below which a grasp is not called force closure, ()."""
+    wrenches = jnp.asarray(wrenches)
+    scale = jnp.sqrt(jnp.max(jnp.sum(wrenches * wrenches, axis=-1)))
+    return _FC_TOL * jnp.finfo(wrenches.dtype).eps * scale
+
+
+def grasp_quality(wrenches: jnp.ndarray, budget: int = DEFAULT_BUDGET) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """(epsilon (), force_closure () bool) of one grasp from one computation."""
+    wrenches = _check(wrenches)
+    eps = epsilon(wrenches, budget)
+    return eps, eps > jax.lax.stop_gradient(force_closure_tolerance(wrenches))
+
+
+def force_closure(wrenches: jnp.ndarray, budget: int = DEFAULT_BUDGET) -> jnp.ndarray:
+    """Whether the origin lies strictly inside the wrench hull, () bool (module docs)."""
+    return grasp_quality(wrenches, budget)[1]
+
+
+def soft_epsilon(wrenches: jnp.ndarray, directions: jnp.ndarray, temperature=DEFAULT_TEMPERATURE) -> jnp.ndarray:
+    """Smooth min over ``directions`` of a smooth max over wrenches, ().
+
+    soft_epsilon = -t log sum_u exp(-h_t(u) / t), h_t(u) = t log sum_i exp(w_i . u / t),
+    t = temperature (wrench units). Smooth in ``wrenches`` with finite gradients
+    for any finite input; for fixed directions it lies within
+    [min_u h(u) - t log m, min_u h(u) + t log k] (m directions, k wrenches).
+    """
+    t = jnp.asarray(temperature, wrenches.dtype)
+    scores = jnp.sum(wrenches[:, None, :] * directions[None, :, :], axis=-1)  # (k, m)
+    h_soft = t * jax.nn.logsumexp(scores / t, axis=0)  # (m,)
+    return -t * jax.nn.logsumexp(-h_soft / t)
+
+
+def epsilon_surrogate(
+    wrenches: jnp.ndarray, temperature=DEFAULT_TEMPERATURE, budget: int = DEFAULT_BUDGET
+) -> jnp.ndarray:
+    """Differentiable surrogate of the signed epsilon for gradient refinement, ().
+
+    wrenches: (k, 6). The exact solver picks the candidate directions U
+    (:func:`candidate_directions`: the minimiser of h and the other local
+    minima the walks found), held constant; the surrogate is
+    :func:`soft_epsilon` over U. Its gradient is the exact gradient of that
+    smooth function at fixed U (by the envelope theorem it tends to a
+    subgradient of epsilon as temperature -> 0). It spreads over all wrenches
+    near the support in near-minimising directions (a grasp far from closure
+    still gets a direction: push the hull's nearest face across the origin),
+    and it is finite at degenerate inputs (coincident contacts, mu = 0, one
+    contact, all-zero wrenches). Value: within about temperature * log k of
+    epsilon where the walks are exact.
+    """
+    wrenches = _check(wrenches)
+    return soft_epsilon(wrenches, candidate_directions(wrenches, budget), temperature)
+
+
+def enclosing_radius(wrenches: jnp.ndarray, row_mask: jnp.ndarray | None = None) -> jnp.ndarray:
+    """The paper's second figure: radius of the smallest sphere about the hull's centre enclosing it, ().
+
+    wrenches: (k, 6); row_mask: (k,) bool rows to use (None: all). The centre is
+    the mean of the wrench points (the hull's vertex centroid; the volume
+    centroid would need the hull). Pass the mask of active rows when inactive
+    contacts were padded with copies, which would shift the mean. Not a
+    force-closure measure: rank by :func:`epsilon`.
+    """
+    wrenches = _check(wrenches)
+    weight = jnp.ones(wrenches.shape[0], wrenches.dtype) if row_mask is None else jnp.asarray(row_mask, wrenches.dtype)
+    centre = jnp.sum(weight[:, None] * wrenches, axis=0) / jnp.maximum(jnp.sum(weight), 1.0)
+    sq = jnp.max(jnp.where(weight > 0, jnp.sum((wrenches - centre) ** 2, axis=-1), 0.0))
+    ok = sq > 0
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
