@@ -4,7 +4,8 @@ On the same random in-limit configurations of the Inspire hand (all 12
 joints), batch 1, 1024 and 65,536 by default:
 
 - ours: ``jit(vmap(forward_kinematics))`` (what a kernel user writes) and
-  ``jit(forward_kinematics_batch)`` (batch-innermost layout); float32.
+  ``jit(forward_kinematics_batch)`` (the same vmap in 2048-configuration
+  chunks, ``lax.map``); float32.
 - pytorch-kinematics (CPU, its MJCF loader on the same file, float32).
 - MuJoCo C: ``mj_kinematics`` in a Python loop, one configuration per call
   (float64, its only precision); the same loop split over a thread pool
@@ -13,31 +14,39 @@ joints), batch 1, 1024 and 65,536 by default:
   the only batched path MuJoCo 3.17 offers, and it runs the dynamics too).
 
 Throughput is configurations per second, best of several timed rounds
-(each round at least ``--min-time`` seconds). Our first call (trace,
-compile or persistent-cache load) and a separate lower+compile time are
-reported apart from the warm rate. Agreement: max |xpos - MuJoCo| in metres.
+(each round at least ``--min-time`` seconds). Cold start is reported apart
+from the warm rate: the XLA compile (lower + compile, persistent cache
+off, the first compile of that program in the process) and the first
+call after it (trace + run). Agreement: max |xpos - MuJoCo| in metres.
 
     python -m experiments.bench_fk [--quick] [--json PATH] [--seed N] [--batches 1,1024,65536]
 """
 
 from __future__ import annotations
 
-import argparse
-import concurrent.futures
-import json
 import os
-import platform
-import time
 
-import jax
-import jax.numpy as jnp
-import mujoco
-import numpy as np
+# XLA:CPU logs a harmless machine-feature line for every program loaded from the
+# persistent cache; the level must be set before jaxlib loads (a user's setting wins).
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
-from edgs_jax import enable_compilation_cache, robots
-from edgs_jax import kernels as K
+import argparse  # noqa: E402
+import concurrent.futures  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from edgs_jax import enable_compilation_cache, robots  # noqa: E402
+from edgs_jax import kernels as K  # noqa: E402
 
 DEFAULT_BATCHES = (1, 1024, 65536)
+OURS = ("ours_vmap", "ours_chunked")
+OTHERS = ("pytorch_kinematics", "mujoco_loop", "mujoco_threads", "mujoco_rollout")
 QUICK_BATCHES = (1, 256)
 
 
@@ -61,16 +70,18 @@ def _ours(hand, qpos: np.ndarray, min_time: float, rounds: int) -> dict:
     out = {}
     variants = {
         "ours_vmap": jax.jit(jax.vmap(K.forward_kinematics, in_axes=(None, 0))),
-        "ours_batch": jax.jit(K.forward_kinematics_batch),
+        "ours_chunked": jax.jit(K.forward_kinematics_batch),
     }
     for name, fn in variants.items():
+        jax.config.update("jax_enable_compilation_cache", False)  # a real XLA compile, not a cache load
         start = time.perf_counter()
-        compiled = fn.lower(hand, q).compile()
+        fn.lower(hand, q).compile()
         compile_s = time.perf_counter() - start
+        jax.config.update("jax_enable_compilation_cache", True)
         start = time.perf_counter()
-        xpos, _ = jax.block_until_ready(fn(hand, q))  # first call through jit (cache hit after lower+compile)
+        xpos, _ = jax.block_until_ready(fn(hand, q))  # first call: trace, compiled program from memory, run
         first_s = time.perf_counter() - start
-        rate = _best_rate(lambda: jax.block_until_ready(compiled(hand, q)), len(qpos), min_time, rounds)
+        rate = _best_rate(lambda: jax.block_until_ready(fn(hand, q)), len(qpos), min_time, rounds)
         out[name] = {"configs_per_s": rate, "compile_s": compile_s, "first_call_s": first_s, "xpos": np.asarray(xpos)}
     return out
 
@@ -167,24 +178,23 @@ def run_batch(hand, m, qpos: np.ndarray, args) -> dict:
     nthread = os.cpu_count() or 1
     row["mujoco_threads"] = _mujoco_threads(m, qpos, nthread, args.min_time, rounds)
     row["mujoco_rollout"], sensor_xpos = _mujoco_rollout(hand.mjcf_path, qpos, nthread, args.min_time, rounds)
-    for name in ("ours_vmap", "ours_batch"):
+    for name in OURS:
         row[name]["max_abs_err_m"] = float(np.abs(row[name].pop("xpos") - ref).max())
     row["mujoco_rollout"]["max_abs_err_m"] = float(np.abs(sensor_xpos - ref[:, 1:]).max())
     return row
 
 
 def _print_table(rows: list[dict]) -> None:
-    others = ("pytorch_kinematics", "mujoco_loop", "mujoco_threads", "mujoco_rollout")
-    print(f"{'batch':>7} {'method':<20} {'configs/s':>12} {'ours_vmap /':>12} {'ours_batch /':>13}")
+    print(f"{'batch':>7} {'method':<20} {'configs/s':>12} " + " ".join(f"{n + ' /':>14}" for n in OURS))
     for row in rows:
-        v, b = row["ours_vmap"]["configs_per_s"], row["ours_batch"]["configs_per_s"]
-        for name in ("ours_vmap", "ours_batch") + others:
+        ours = [row[n]["configs_per_s"] for n in OURS]
+        for name in OURS + OTHERS:
             rate = row[name]["configs_per_s"]
-            print(f"{row['batch']:>7} {name:<20} {rate:>12.4g} {v / rate:>11.2f}x {b / rate:>12.2f}x")
-        for name in ("ours_vmap", "ours_batch"):
+            print(f"{row['batch']:>7} {name:<20} {rate:>12.4g} " + " ".join(f"{o / rate:>13.2f}x" for o in ours))
+        for name in OURS:
             r = row[name]
-            print(f"{'':>7} {name} compile {r['compile_s']:.2f} s, first call {r['first_call_s'] * 1e3:.1f} ms, "
-                  f"max |xpos - MuJoCo| {r['max_abs_err_m']:.2e} m")
+            print(f"{'':>7} {name}: XLA compile {r['compile_s']:.2f} s, first call {r['first_call_s'] * 1e3:.1f} ms, "
+                  f"max |xpos - MuJoCo| {r['max_abs_err_m']:.1e} m")
 
 
 def main(argv=None) -> dict:
