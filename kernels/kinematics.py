@@ -224,7 +224,7 @@ def _attached_frames(bodyid, local_pos, local_quat, xpos, xquat):
     dtype = xpos.dtype
     if not bodyid:
         return jnp.zeros((0, 3), dtype), jnp.zeros((0, 3, 3), dtype)
-    idx = jnp.asarray(bodyid)
+    idx = np.asarray(bodyid)
     parent_pos, parent_quat = xpos[idx], xquat[idx]
     world_pos = parent_pos + quat_rotate(parent_quat, local_pos.astype(dtype))
     world_quat = quat_mul(parent_quat, local_quat.astype(dtype))
@@ -245,6 +245,6 @@ def frames(model: KinematicTree, qpos: jax.Array) -> Kinematics:
 def site_positions(model: KinematicTree, qpos: jax.Array, names: tuple[str, ...]) -> jax.Array:
     """World positions (len(names), 3) of the named sites for one configuration qpos (nq,)."""
     xpos, xquat = forward_kinematics(model, qpos)
-    ids = jnp.asarray([model.site_id(n) for n in names])
-    bodies = jnp.asarray([model.site_bodyid[model.site_id(n)] for n in names])
+    ids = np.asarray([model.site_id(n) for n in names])
+    bodies = np.asarray([model.site_bodyid[i] for i in ids])
     return xpos[bodies] + quat_rotate(xquat[bodies], model.site_pos[ids].astype(xpos.dtype))
