@@ -66,7 +66,8 @@ def analytic_sdf(kind: str, size, p: np.ndarray) -> np.ndarray:
 def analytic_normal(case: dict, p: np.ndarray, step: float = 1e-7) -> np.ndarray:
     """Unit outward normal (3,) of the primitive at p (3,) (object frame), by central differences."""
     offsets = step * np.eye(3)
-    gradient = (analytic_sdf(case["kind"], case["size"], p + offsets) - analytic_sdf(case["kind"], case["size"], p - offsets))
+    kind, size = case["kind"], case["size"]
+    gradient = analytic_sdf(kind, size, p + offsets) - analytic_sdf(kind, size, p - offsets)
     return gradient / np.linalg.norm(gradient)
 
 
@@ -74,7 +75,8 @@ def analytic_field(kind: str, size) -> SDFField:
     axis = VOXEL * (np.arange(NODES) - 0.5 * (NODES - 1))
     nodes = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
     values = analytic_sdf(kind, size, nodes).reshape(NODES, NODES, NODES)
-    return SDFField(jnp.full(3, axis[0], jnp.float32), jnp.asarray(VOXEL, jnp.float32), jnp.asarray(values, jnp.float32))
+    return SDFField(jnp.full(3, axis[0], jnp.float32), jnp.asarray(VOXEL, jnp.float32),
+                    jnp.asarray(values, jnp.float32))
 
 
 def wxyz(rotation: Rotation) -> np.ndarray:
@@ -215,7 +217,8 @@ def test_closing_stops_at_first_contact_on_the_surface(results, i):
         match = MATCH_TOL_SMOOTH if smooth else MATCH_TOL_BOX
         assert np.linalg.norm(r.contact_pos[f] - on_object) < match, (f, np.linalg.norm(r.contact_pos[f] - on_object))
         if smooth:  # the primitive's exact inward normal at MuJoCo's closest point
-            inward = -case["obj_rot"].apply(analytic_normal(case, case["obj_rot"].inv().apply(on_object - case["obj_pos"])))
+            local = case["obj_rot"].inv().apply(on_object - case["obj_pos"])
+            inward = -case["obj_rot"].apply(analytic_normal(case, local))
             angle = np.degrees(np.arccos(np.clip(inward @ r.contact_normal[f], -1.0, 1.0)))
             assert angle < NORMAL_TOL_DEG
         assert r.contact_geom[f] in geoms
