@@ -11,7 +11,10 @@
 Each loader is cached: the same object comes back on every call. The
 structure/value split and the field meanings are documented on
 ``edgs_kernels.KinematicTree``; MuJoCo's compiled model is the parser, so
-body offsets, axes, limits and frames are exactly MuJoCo's.
+body offsets, axes, limits and frames are exactly MuJoCo's. Values are
+stored in JAX's default float type at the first call (float64 only when
+``jax_enable_x64`` is on by then). In the combined model the hand's joints
+are qpos[6:18] in the hand model's order: ``hand_qpos(inspire_hand(), h)``.
 """
 
 from __future__ import annotations
