@@ -267,6 +267,18 @@ class BuiltScene:
         """(n, 7) current [x, y, z, qw, qx, qy, qz] of every object."""
         return np.array([self.data.qpos[a:a + 7] for a in self.object_qpos]).reshape(-1, 7)
 
+    def set_object_poses(self, poses) -> None:
+        """Places every object at ``poses`` (n, 7) [x, y, z, qw, qx, qy, qz], zero velocity; forward kinematics."""
+        poses = np.asarray(poses, dtype=float).reshape(-1, 7)
+        if len(poses) != len(self.object_qpos):
+            raise InputError(f"need {len(self.object_qpos)} object poses (n, 7), got {len(poses)}")
+        for adr, q in zip(self.object_qpos, poses):
+            self.data.qpos[adr:adr + 7] = q
+        for b in self.object_body:
+            dof = self.model.jnt_dofadr[self.model.body_jntadr[b]]
+            self.data.qvel[dof:dof + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
     def settle(self, duration: float = 0.6) -> Scene:
         """Simulates ``duration`` s under gravity and returns the scene with the objects' resting poses."""
         for _ in range(int(round(duration / self.model.opt.timestep))):

@@ -21,6 +21,7 @@ from edgs_jax.perception import (
     TextSegmenter,
     cloud_with_normals,
     fit_plane_ransac,
+    foreground_mask,
     masked_cloud,
 )
 
@@ -70,6 +71,14 @@ def test_normals_of_a_sphere_point_outward():
     points, normals = masked_cloud(obs, obs.gt_mask(1))
     radial = (points - centre) / np.linalg.norm(points - centre, axis=1, keepdims=True)
     assert np.median(np.sum(radial * normals, axis=1)) > 0.95  # the orange is a slightly faceted sphere
+
+
+def test_foreground_is_what_stands_on_the_table(rendered):
+    obs = rendered[0]
+    fg = foreground_mask(obs)
+    objects_ = obs.segmentation > 0
+    assert (fg & objects_).sum() / objects_.sum() > 0.97  # object pixels (less their bottom 5 mm)
+    assert (fg & ~objects_).sum() < 0.01 * fg.sum()
 
 
 def test_ransac_finds_the_table(rendered):

@@ -126,6 +126,18 @@ def test_placements_do_not_overlap_and_settle(clutter):
         assert abs(after.pos[2] - lowest) < 0.003 or after.name == "ball"
 
 
+def test_object_poses_round_trip(clutter):
+    built = S.build_scene(clutter.settled, catalog)
+    poses = built.object_poses()
+    np.testing.assert_allclose(poses[:, :3], [p.pos for p in clutter.settled.objects], atol=1e-12)
+    moved = poses.copy()
+    moved[:, 2] += 0.05
+    built.set_object_poses(moved)
+    np.testing.assert_allclose(built.data.xpos[built.object_body], moved[:, :3], atol=1e-12)
+    with pytest.raises(InputError, match="object poses"):
+        built.set_object_poses(moved[:1])
+
+
 def test_ground_truth_ids_and_names(clutter):
     obs = clutter.gl
     assert obs.instance_names == {1: "cyl", 2: "box", 3: "ball"}
@@ -144,6 +156,24 @@ def test_raycast_fallback_agrees_with_gl(clutter):
         mask = gl.gt_mask(k) & rays.gt_mask(k)
         a, b = gl.rgb[mask].mean(0), rays.rgb[mask].mean(0)
         assert np.argmax(a) == np.argmax(b)
+
+
+def test_auto_backend_falls_back_to_ray_casting_without_gl():
+    """With no usable GL context (GLFW and no display) 'auto' renders by ray casting."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from edgs_jax import scene as S\n"
+            "r = S.SceneRenderer(S.build_scene(S.Scene(camera=S.Camera(width=40, height=30))), 'auto')\n"
+            "o = r.observe(); r.close()\n"
+            "print(r.backend, float(o.depth.min()) > 0)\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["MUJOCO_GL"] = "glfw"
+    out = subprocess.run([sys.executable, "-W", "ignore", "-c", code], env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split()[-2:] == ["raycast", "True"]
 
 
 def test_free_body_inertia_and_friction(clutter):

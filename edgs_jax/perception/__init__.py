@@ -1,7 +1,7 @@
 """Perception: RGB-D observations, point clouds, the table plane, instance segmentation."""
 
 from edgs_jax.perception.camera import Observation, backproject, intrinsics, look_at, project
-from edgs_jax.perception.cloud import cloud_with_normals, masked_cloud
+from edgs_jax.perception.cloud import cloud_with_normals, foreground_mask, masked_cloud
 from edgs_jax.perception.plane import TABLE_PLANE, Plane, fit_plane_ransac
 from edgs_jax.perception.segment import GeometricSegmenter, InstanceSegmenter, OracleSegmenter, TextSegmenter
 
@@ -16,6 +16,7 @@ __all__ = [
     "backproject",
     "cloud_with_normals",
     "fit_plane_ransac",
+    "foreground_mask",
     "intrinsics",
     "look_at",
     "masked_cloud",
