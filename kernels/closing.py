@@ -12,21 +12,26 @@ for one wrist pose and a pre-shape ``h_pre`` (nu,):
    ``min over the points of its links of sdf(point) - radius`` (capsules
    as axis points with their radius, ``kernels.hand_points``).
 3. The clearance is evaluated on a fixed grid of ``steps`` closing values
-   (all fingers at once, one vectorised FK per grid value); the first grid
+   (all fingers at once, one FK per grid value, in one loop); the first grid
    value with clearance <= 0 brackets the first contact, and ``refine``
    bisection steps shrink the bracket. The result is the bracket's open
    side (clearance > 0, within ``(1 - h_pre) / (steps - 1) / 2**refine`` of
    the touching value), so a finger never ends inside the object. A thin
-   feature crossed within one grid step (about 3 mm of fingertip travel at
-   32 steps) is missed.
+   feature crossed within one grid step (about 3.5 mm of fingertip travel
+   at 32 steps) is missed. Fingers stop at the object only: they pass
+   through the table (reported) and each other (as in the MJCF).
 4. A finger that reaches 1 without touching is inactive (its h = 1). A
    finger already touching at its pre-shape stays there, active.
 
 Contacts (budget: one per closing actuator, in ``points.closing`` order; for
 the Inspire hand 5: little, ring, middle, index, thumb): the finger's point of
-least clearance at the result, projected onto the surface,
-``c = p - sdf(p) n`` with ``n`` the field's outward unit normal at p; the
-inward normal is ``-n``. Penetration depths (m, >= 0): of every sample
+least clearance at the result (refined between its capsule-axis neighbours
+by a parabola through the three clearances), projected onto the surface,
+``c = p - sdf(p) n`` with ``n`` the field's outward unit normal at p, then
+moved onto the field's zero level by two Newton steps; the inward normal is
+``-n`` (at p, off the surface, where a voxel field's normal is smoothest).
+A finger that touches with two links at once reports the one of least
+clearance. Penetration depths (m, >= 0): of every sample
 point (palm, thumb base and all links) into the object at the result and at
 the pre-shape, and into the table (world z = 0) at the result.
 

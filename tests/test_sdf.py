@@ -273,7 +273,7 @@ FIXED_SHAPE = (24, 20, 28)
 
 
 def test_fixed_shape_fields_fit_and_share_one_compile():
-    query = jax.jit(sdf_query)
+    query = jax.jit(lambda field, p: sdf_query(field, p))  # its own compile cache
     points = np.random.default_rng(6).uniform(-0.05, 0.05, size=(SAMPLES, 3))
     sizes = []
     for name in ("spam_can", "mug"):
