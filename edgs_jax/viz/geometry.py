@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -21,6 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from edgs_jax import robots
 from edgs_jax.errors import InputError
+from edgs_jax.perception.camera import check_pose
 
 # Colours (RGB uint8).
 GREY = (150, 150, 150)  # not force closure
@@ -226,9 +228,23 @@ def check_array(x, shape: tuple, name: str, dtype=float) -> np.ndarray:
 
 def check_transform(T, name: str) -> np.ndarray:
     """A rigid (4, 4) transform, or InputError."""
-    from edgs_jax.perception.camera import check_pose
-
     return check_pose(T, name)
+
+
+def check_output_path(path, suffix: str) -> Path:
+    """``path`` as a writable file path with ``suffix`` (parent folders are created), or InputError."""
+    path = Path(path)
+    if path.suffix.lower() != suffix:
+        raise InputError(f"{path}: the file name must end in {suffix}")
+    if path.is_dir():
+        raise InputError(f"{path} is a folder; give a file path ending in {suffix}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "ab"):
+            pass
+    except OSError as err:
+        raise InputError(f"cannot write {path}: {err.strerror or err}") from err
+    return path
 
 
 def quat_wxyz_to_mat(q) -> np.ndarray:

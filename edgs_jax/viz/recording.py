@@ -29,6 +29,8 @@ display); ``rerun PATH`` opens it. Entity paths (world frame: z up, metres):
 ``plot/arm_joints``                             the six joint angles (rad) on timeline ``plan``
 ``world/sim/<body>``                            body poses on timeline ``sim_time`` (s); children:
                                                 the body's geoms and meshes in the body frame
+                                                (``robot/hand`` -> ``world/sim/robot/hand``;
+                                                bodies welded to the world are static)
 ``log``                                         text log: request, T_orig, T_final, question, timings
 ``summary``                                     markdown summary document
 ==============================================  ==============================================
@@ -48,7 +50,9 @@ import mujoco
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from scipy.spatial.transform import Rotation
 
+from edgs_jax import robots
 from edgs_jax.errors import InputError
 from edgs_jax.viz import geometry as geo
 
@@ -79,7 +83,7 @@ def _z_to_quat_xyzw(d: np.ndarray) -> np.ndarray:
     s = np.linalg.norm(axis, axis=1, keepdims=True)
     angle = np.arctan2(s[:, 0], u[:, 2])[:, None]
     rotvec = np.where(s > 1e-9, axis / np.maximum(s, 1e-12) * angle, np.where(u[:, 2:] < 0, [np.pi, 0, 0], 0.0))
-    return geo.Rotation.from_rotvec(rotvec).as_quat() if len(d) else np.zeros((0, 4))
+    return Rotation.from_rotvec(rotvec).as_quat() if len(d) else np.zeros((0, 4))
 
 
 def default_blueprint() -> rrb.Blueprint:
@@ -98,22 +102,6 @@ def default_blueprint() -> rrb.Blueprint:
     )
 
 
-def _check_output_path(path, suffix: str) -> Path:
-    """``path`` as a writable file path with ``suffix`` (parent folders are created), or InputError."""
-    path = Path(path)
-    if path.suffix.lower() != suffix:
-        raise InputError(f"{path}: the file name must end in {suffix}")
-    if path.is_dir():
-        raise InputError(f"{path} is a folder; give a file path ending in {suffix}")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "ab"):
-            pass
-    except OSError as err:
-        raise InputError(f"cannot write {path}: {err.strerror or err}") from err
-    return path
-
-
 class Recording:
     """An offline rerun recording written to ``path`` (.rrd); a context manager (see the module docstring).
 
@@ -122,7 +110,7 @@ class Recording:
     """
 
     def __init__(self, path, application_id: str = APPLICATION_ID, blueprint: bool = True):
-        self.path = _check_output_path(path, ".rrd")
+        self.path = geo.check_output_path(path, ".rrd")
         self.stream = rr.RecordingStream(application_id)
         self.stream.set_sinks(rr.FileSink(str(self.path)), default_blueprint=default_blueprint() if blueprint else None)
         self._open = True
@@ -220,7 +208,9 @@ class Recording:
 
     def log_grasp(self, name: str, action, hand=None, color=None) -> None:
         """One 12-D action as the hand's geoms at its wrist pose, under ``world/grasp/<name>``."""
-        hand = hand or geo.robots.inspire_hand()
+        if not str(name).replace("_", "").isalnum():
+            raise InputError(f"grasp name {name!r} must be letters, digits and underscores (e.g. 'chosen', 'top1')")
+        hand = hand or robots.inspire_hand()
         a = geo.check_array(action, (6 + len(hand.actuator_names),), f"action of {name!r}")
         T = geo.action_pose(a)
         entity = f"world/grasp/{name}"
@@ -297,6 +287,8 @@ class Recording:
         geoms (the table) are static.
         """
         t = geo.check_array(times, (-1,), "times")
+        if not len(t):
+            raise InputError("log_simulation needs at least one sample (times is empty)")
         xp = geo.check_array(xpos, (len(t), model.nbody, 3), "xpos")
         xq = geo.check_array(xquat, (len(t), model.nbody, 4), "xquat")
         paths = _body_paths(model, entity)

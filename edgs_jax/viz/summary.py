@@ -1,22 +1,27 @@
 """A one-image summary of a grasp request (PNG, drawn with OpenCV) for people without the viewer.
 
-Layout (W x H the camera image; right column width ``RW = max(320, W // 2)``):
+The camera image (W x H) is shown scaled by ``s = max(1, 480 / H)``:
+``Wd = s W``, ``Hd = s H``. Layout:
 
-- left, W x H: the RGB image with the target mask tinted green (and its
-  outline), the candidate wrist positions as dots coloured by epsilon (red
-  low -> green high, grey not force closure), the other top-3 hands as thin
-  blue outlines, the chosen hand's geoms as a translucent orange silhouette
-  (each capsule/box projected and filled, far to near) with its wrist axes
-  (x red, y green, z blue), the flange path of the trajectory (orange), the
-  skeleton (yellow), C (blue cross), C* (red dot), the feature vector V
-  projected from P* (magenta arrow) and an epsilon colour key;
-- right, top: the depth image (turbo colours, black = no return) with the
-  mask outline, RW wide;
-- right, bottom: a text panel: the caller's lines, then the chosen action
-  (wrist position, rotation vector, h), epsilon, success and the timings.
+- top left, Wd x Hd, "camera": the RGB image with the target mask tinted
+  green (and outlined), the candidate wrist positions as dots coloured by
+  epsilon (red low -> green high, grey not force closure; key at the bottom
+  left), the other top-3 hands as thin blue silhouette outlines, the chosen
+  hand's geoms as a translucent orange silhouette (every capsule and box
+  projected and filled, far to near, edges drawn) with its wrist axes
+  (x red, y green, z blue; white dot = wrist position), the flange path of
+  the trajectory (orange), the skeleton (yellow), C (blue cross), C* (red
+  dot) and the feature vector V projected from P* (magenta arrow);
+- top right, Hd x Hd, "target, zoomed": the same overlays redrawn on a
+  square crop around the target mask and the chosen hand;
+- bottom left, Wd/2 x Hd/2: the depth image (turbo colours, near = red,
+  shaded by the surface normals, black = no return) with the mask outline;
+- bottom right: a text panel: the caller's lines, the candidate counts, the
+  chosen action (wrist position, rotation vector, h), epsilon and the
+  simulated success; the timings per stage in a second column.
 
-The image is ``(max(H, depth panel + text panel), W + RW)`` pixels; it grows
-downward only when the text needs more room than the camera image's height.
+The image is ``(Hd + max(Hd / 2, text), Wd + Hd)`` pixels (720 x 1120 for a
+640 x 480 camera); it grows downward only when the text needs the room.
 """
 
 from __future__ import annotations
@@ -27,7 +32,6 @@ import numpy as np
 from edgs_jax.errors import InputError
 from edgs_jax.perception.camera import pixel_rays, project
 from edgs_jax.viz import geometry as geo
-from edgs_jax.viz.recording import _check_output_path
 
 # Colours, BGR.
 HAND_BOX_BGR = (0, 115, 235)
@@ -48,6 +52,7 @@ MASK_ALPHA = 0.4
 AXIS_LENGTH = 0.03  # wrist axes (m)
 V_LENGTH = 0.08  # feature vector drawn length (m)
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
+MIN_PANEL_HEIGHT = 480  # smaller camera images are shown scaled up to this height (px)
 _MIN_DEPTH = 1e-3  # points nearer the camera plane than this are not drawn (m)
 # Depth panel: light direction (camera frame) of the shading.
 _DEPTH_LIGHT = np.array([-0.45, -0.55, -1.0]) / np.linalg.norm([-0.45, -0.55, -1.0])
@@ -307,7 +312,7 @@ def _annotate(img, mask, proj: _Projector, a: dict) -> None:
 def summary_image(observation, mask=None, features=None, *, action=None, epsilon=None, candidates=None,
                   candidate_epsilon=None, force_closure=None, top3=None, trajectory=None, T_world_base=None,
                   success=None, timings=None, lines=(), hand=None) -> np.ndarray:
-    """The summary image (H + max(H // 2, text), W + H, 3) uint8 RGB; the arguments are as ``summary_png``'s."""
+    """The summary image (rows, cols, 3) uint8 RGB (sizes: the module docstring); arguments as ``summary_png``'s."""
     obs = observation
     h, w = obs.shape
     m = None if mask is None else geo.check_array(mask, (h, w), "mask", dtype=bool)
@@ -323,32 +328,36 @@ def summary_image(observation, mask=None, features=None, *, action=None, epsilon
     if action is not None:
         a["hand"] = geo.hand_shapes(action, hand)
         a["T_hand"] = geo.action_pose(action)
-    base = _Projector(obs.K, obs.T_world_camera)
-    main = np.ascontiguousarray(obs.rgb[..., ::-1])
-    _annotate(main, m, base, a)
+    s0 = max(1.0, MIN_PANEL_HEIGHT / h)  # display scale of the camera image
+    hd, wd = int(round(h * s0)), int(round(w * s0))
+    bgr = np.ascontiguousarray(obs.rgb[..., ::-1])
+    A0 = np.array([[s0, 0, (s0 - 1) / 2], [0, s0, (s0 - 1) / 2], [0, 0, 1.0]])  # pixel centres stay centres
+    main, main_mask = _view(bgr, m, A0, (wd, hd))
+    _annotate(main, main_mask, _Projector(obs.K, obs.T_world_camera, A0), a)
     if candidates is not None:
         _draw_epsilon_key(main)
     _title(main, "camera")
 
     boxes = [] if m is None else [np.argwhere(m)[:, ::-1].astype(float)]
     if a["hand"] is not None:
-        uv, ok = base(np.concatenate([p for p, _, _ in geo.shape_samples(a["hand"])]))
+        uv, ok = _Projector(obs.K, obs.T_world_camera)(np.concatenate([p for p, _, _ in geo.shape_samples(a["hand"])]))
         boxes.append(uv[ok])
-    A = _zoom_transform(boxes, (h, w), h)
-    zoom, zmask = _view(np.ascontiguousarray(obs.rgb[..., ::-1]), m, A, (h, h))
-    _annotate(zoom, zmask, _Projector(obs.K, obs.T_world_camera, A), a)
-    _title(zoom, f"target, zoomed x{A[0, 0]:.1f}")
+    A = _zoom_transform(boxes, (h, w), hd)
+    zoom, zoom_mask = _view(bgr, m, A, (hd, hd))
+    _annotate(zoom, zoom_mask, _Projector(obs.K, obs.T_world_camera, A), a)
+    _title(zoom, f"target, zoomed x{A[0, 0] / s0:.1f}")
 
-    depth = _depth_panel(obs.depth, obs.K, m, (w // 2, h // 2))
+    depth = _depth_panel(obs.depth, obs.K, m, (wd // 2, hd // 2))
     n_cand = None if candidates is None else len(a["candidates"])
     n_fc = None if force_closure is None else int(np.count_nonzero(force_closure))
-    text = _text_panel(_text_columns(lines, action, epsilon, success, timings, n_cand, n_fc), w // 2 + h, h // 2)
+    text = _text_panel(_text_columns(lines, action, epsilon, success, timings, n_cand, n_fc), wd - wd // 2 + hd,
+                       hd // 2)
     rows2 = max(depth.shape[0], text.shape[0])
-    canvas = np.full((h + rows2, w + h, 3), PANEL_BGR, np.uint8)
-    canvas[:h, :w], canvas[:h, w:] = main, zoom
-    canvas[h:h + depth.shape[0], :w // 2] = depth
-    canvas[h:h + text.shape[0], w // 2:] = text
-    canvas[h, :] = canvas[:h, w] = (80, 80, 80)
+    canvas = np.full((hd + rows2, wd + hd, 3), PANEL_BGR, np.uint8)
+    canvas[:hd, :wd], canvas[:hd, wd:] = main, zoom
+    canvas[hd:hd + depth.shape[0], :wd // 2] = depth
+    canvas[hd:hd + text.shape[0], wd // 2:] = text
+    canvas[hd, :] = canvas[:hd, wd] = (80, 80, 80)
     return canvas[..., ::-1].copy()
 
 
@@ -365,7 +374,7 @@ def summary_png(path, observation, mask=None, features=None, *, action=None, eps
     stage -> seconds. lines: text lines put first in the text panel. hand:
     the hand model (default ``robots.inspire_hand()``).
     """
-    path = _check_output_path(path, ".png")
+    path = geo.check_output_path(path, ".png")
     rgb = summary_image(observation, mask, features, action=action, epsilon=epsilon, candidates=candidates,
                         candidate_epsilon=candidate_epsilon, force_closure=force_closure, top3=top3,
                         trajectory=trajectory, T_world_base=T_world_base, success=success, timings=timings,
