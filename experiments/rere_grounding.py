@@ -1,16 +1,18 @@
 """RERE grounding on rendered cluttered scenes with look-alike distractors (paper Tables 1-2).
 
-Scenes: 5-7 objects of the object set on the table (settled by physics),
-built around a target with look-alikes: the same object in other colours,
-other objects in the target's colour, and objects sharing a noun or a use
-with it ("cup": mug and glass; "something to drink from"). Manufactured
-objects take random colour variants; fruit and vegetables keep theirs.
+Scenes: 5-7 objects of the object set on the table (settled by physics).
+Three in four are built around a target with look-alikes: the same object
+in other colours (fruit and vegetables: a second one), other objects in
+the target's colour, and objects sharing a noun or a use with it ("cup":
+mug and glass; "something to drink from"); the others are plain clutter.
+Manufactured objects take random colour variants; produce keeps its own.
 
 Requests (templates, ground truth from the scene): for each scene a
 *specific* request (the target's shortest distinguishing description from
 ground-truth attributes: "the blue mug", "the mug on the left"), a *vague*
-but answerable one (a synonym, a use, a category, a colour or shape alone,
-a relation or an ordinal that singles the target out), a truly *ambiguous*
+but answerable one (a use, a synonym, a category, a colour or shape alone
+that singles the target out, tried first; else a relation or an ordinal),
+a truly *ambiguous*
 one (it fits two or more objects) and an *unmatched* one (a colour the
 object is not in). Ground truth is decided by the same semantics as RERE
 (``align``) applied to the ground-truth attributes, with a 10 cm margin for
@@ -62,7 +64,9 @@ PAPER_TABLE2 = [((), 44.9), (("instance",), 48.1), (("instance", "material"), 50
                 (("instance", "color", "shape", "position"), 64.2), (ds.ALL_DIMS, 64.4)]
 GT_MARGIN = 0.10  # m, comparatives in answerable requests lead by this much in ground truth
 MIN_TARGET_PIXELS = 400
-SCENE_VERSION = 2  # bump when scene generation changes (cache key)
+SCENE_VERSION = 3  # bump when scene generation changes (cache key)
+PLAIN_SHARE = 0.25  # scenes of plain clutter, without look-alikes built in
+SEMANTIC_FAMILIES = ("use", "synonym", "category", "colour", "shape/material")  # tried before the spatial ones
 FUNCTIONS = ("something to drink from", "something to drink", "something to eat", "something to clean with",
              "something to play with", "something to pour water from", "something to wipe up a spill",
              "something to stick things together", "something to brush my teeth with", "something to build with",
@@ -78,12 +82,22 @@ OPAQUE = [c for c in objects.COLORS if c != "clear"]
 
 
 def scene_items(rng):
-    """(name, colour) items of one scene with look-alikes of the first (the target)."""
+    """(name, colour) items of one scene; the first is the target.
+
+    Three scenes in four are built around look-alikes of the target; the
+    rest are plain clutter (where a use, a synonym or a colour alone can
+    single the target out).
+    """
     names = objects.names()
     entries = {e.name: e for e in lx.default_entries()}
     target = names[rng.integers(len(names))]
     color = str(rng.choice(OPAQUE)) if _recolourable(target) and rng.random() < 0.6 else None
     items = [(target, color)]
+    if rng.random() < PLAIN_SHARE:
+        others = [n for n in names if n != target]
+        for n in rng.choice(others, size=rng.integers(4, 7), replace=False):
+            items.append((str(n), str(rng.choice(OPAQUE)) if _recolourable(n) and rng.random() < 0.5 else None))
+        return items
     t_color = color or objects.get(target).color_name
     if _recolourable(target):
         for c in rng.choice([c for c in OPAQUE if c != t_color], size=rng.integers(1, 3), replace=False):
@@ -196,7 +210,8 @@ def requests_for(scene, obs, rng, entries):
     if _answerable(specific, gt, entries, 0):
         out.append(("specific", "", prefix + specific, [1]))
     families = vague_families(t, gt, entries)
-    for family in rng.permutation(sorted(families)):
+    spatial = [f for f in sorted(families) if f not in SEMANTIC_FAMILIES]
+    for family in [*rng.permutation(list(SEMANTIC_FAMILIES)), *rng.permutation(spatial)]:
         forms = [f for f in families[family] if f != specific]
         rng.shuffle(forms)
         form = next((f for f in forms if _answerable(f, gt, entries, 0)), None)

@@ -11,6 +11,9 @@
   chromaticity with tolerance ``CHROMA_SCALE``, brightness with
   ``BRIGHTNESS_SCALE`` (shading changes brightness, not chromaticity;
   brightness separates white, grey and black); ``p ~ exp(-d^2 / 2)``.
+  CIELAB was tried first: its lightness and chroma both fall on shaded
+  sides, so dark red read as brown and shaded blue as purple (colour
+  names right 87-93% against 98-100% with chromaticity, same scenes).
 - Shape (the coarse classes people say, ``lexicon.SHAPE_CLASSES``) and
   material class: summed over the instance probabilities (each object has
   one shape and one material in the set).
@@ -19,6 +22,8 @@
   right -y, front -x, back +x. ``region`` names the absolute area:
   "left" for y > LATERAL_SPLIT, "right" for y < -LATERAL_SPLIT, else
   "centre"; "back" for x > BACK_SPLIT, "front" for x < FRONT_SPLIT.
+- Before any of this, ``join_parts`` joins pieces of one object that the
+  class-agnostic segmenter split (see there).
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ CHROMA_SCALE = 0.025
 BRIGHTNESS_SCALE = 0.12
 JOIN_FIT = 20.0  # a joined union must fit some object's prototype this well (squared scaled distance)
 JOIN_GAIN = 2.0
-BRIDGE_HEIGHT = 0.005  # m: a gap between pieces "crosses no table" where every pixel stands this high
+BRIDGE_HEIGHT = 0.005  # m: a gap pixel "stands on the table" this high above it
 JOIN_CHROMA = 0.06  # parts of one colour: same colour name, or chromaticity within this L1 distance
 LATERAL_SPLIT = 0.08  # m
 FRONT_SPLIT, BACK_SPLIT = -0.06, 0.10  # m
