@@ -1,0 +1,440 @@
+"""``SimRobot``: the UR5 + Inspire hand in a MuJoCo table scene behind the ``Robot`` interface.
+
+The scene is ``edgs_jax.scene``'s (table, objects as free bodies, camera,
+``RobotMount.UR5_HAND`` with the arm base at the scene's ``robot_pose``,
+default ``UR5_BASE_POSE``), simulated with MuJoCo C at the scene's time
+step. Time advances only inside commands that take time
+(``follow_trajectory``, ``wait_until_settled``, ``step``); ``set_hand``
+only sets targets, as on the real hand.
+
+Arm: position servos (the MJCF's kp/kv). ``follow_trajectory`` validates
+like ``URArm`` (shape and finiteness, ``dt >= control_period``, the same
+``SafetyEnvelope`` with this scene's base pose, ``q[0]`` within
+``start_tolerance`` of the joints), then tracks the piecewise-linear
+reference with velocity feed-forward (``ctrl = q_ref + kv/kp * qdot_ref``,
+which turns the servo's damping into damping of the tracking error) and
+holds the last waypoint for ``settle_time`` s. The largest per-joint
+tracking error of the last call is ``last_tracking_error`` (rad).
+
+Hand: ``set_hand`` validates like ``InspireHand``; targets move toward the
+command at ``speed * HAND_MAX_RATE`` (h per second) and ``force`` scales the
+actuators' force limits. ``hand_state`` reports h from the driver joints,
+actuator forces converted to fingertip newtons by each DOF's open-hand
+lever arm, and Inspire status codes.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, replace
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from edgs_jax.drivers.interface import (
+    ARM_JOINT_NAMES,
+    HAND_DOF_NAMES,
+    N_HAND_DOF,
+    HandState,
+    HandStatus,
+    Robot,
+    validate_hand_command,
+    validate_trajectory,
+)
+from edgs_jax.drivers.ur import CB3_CONTROL_PERIOD, SafetyEnvelope
+from edgs_jax.errors import DriverError, InputError, SafetyEnvelopeError
+from edgs_jax.scene import ROBOT_PREFIX, RobotMount, Scene, SceneRenderer, build_scene
+from edgs_jax.verify.protocol import BEND_DOFS
+from edgs_kernels.ur5 import ur5_ik_nearest
+
+# Flange at base (0.0, -0.40, 0.50), fingers down: beside the table, out of the overhead camera's view.
+HOME_Q = np.array([4.989, -2.887, 1.142, 0.175, -1.571, 0.276])
+HAND_MAX_RATE = 1.0  # h units per second at speed 1 (about the RH56's 1 s full stroke)
+_MOVING_RATE = 0.05  # rad/s: a driver joint faster than this is moving
+_REACHED = 0.02  # |h - target| below this counts as the target reached
+_HAND_ACTUATORS = ("little", "ring", "middle", "index", "thumb_bend", "thumb_rotation")
+_TIP_SITES = ("little_tip", "ring_tip", "middle_tip", "index_tip", "thumb_tip", "thumb_tip")
+_ik_nearest = jax.jit(ur5_ik_nearest)
+
+
+class SimRobot(Robot):
+    """The ``Robot`` interface on a MuJoCo table scene (see the module docstring).
+
+    scene: an ``edgs_jax.scene.Scene``; its robot is set to the UR5 with the
+    hand. q_home: (6,) initial arm joints (default ``HOME_Q``); the hand
+    starts open. envelope: the arm's ``SafetyEnvelope`` (default: the
+    driver's defaults with this scene's base pose).
+    """
+
+    def __init__(self, scene: Scene, q_home=None, envelope: SafetyEnvelope | None = None, catalog=None,
+                 start_tolerance: float = 0.01, control_period: float = CB3_CONTROL_PERIOD,
+                 settle_time: float = 0.1, render_backend: str = "auto"):
+        if not (start_tolerance > 0 and control_period > 0 and settle_time >= 0):
+            raise InputError("start_tolerance and control_period must be positive, settle_time >= 0")
+        self.built = build_scene(replace(scene, robot=RobotMount.UR5_HAND), catalog)
+        self.model, self.data = self.built.model, self.built.data
+        m = self.model
+        self._arm_qpos = np.array([m.jnt_qposadr[m.joint(ROBOT_PREFIX + n + "_joint").id] for n in ARM_JOINT_NAMES])
+        self._arm_dof = np.array([m.jnt_dofadr[m.joint(ROBOT_PREFIX + n + "_joint").id] for n in ARM_JOINT_NAMES])
+        self._arm_act = np.array([m.actuator(ROBOT_PREFIX + n).id for n in ARM_JOINT_NAMES])
+        self._hand_act = np.array([m.actuator(ROBOT_PREFIX + n).id for n in _HAND_ACTUATORS])
+        jnt = m.actuator_trnid[self._hand_act, 0]
+        self._hand_qpos, self._hand_dof = m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
+        self._hand_lo, self._hand_hi = m.actuator_ctrlrange[self._hand_act].T.copy()
+        self._hand_forcerange = m.actuator_forcerange[self._hand_act].copy()
+        self._ff_gain = -m.actuator_biasprm[self._arm_act, 2] / m.actuator_gainprm[self._arm_act, 0]  # kv / kp
+        base = m.body(ROBOT_PREFIX + "base").id
+        self.T_world_base = np.eye(4)
+        mujoco.mj_forward(m, self.data)
+        self.T_world_base[:3, :3] = self.data.xmat[base].reshape(3, 3)
+        self.T_world_base[:3, 3] = self.data.xpos[base]
+        self.robot_geoms = np.array([g for g in range(m.ngeom) if m.geom(g).name.startswith(ROBOT_PREFIX)
+                                     or m.body(m.geom_bodyid[g]).name.startswith(ROBOT_PREFIX)])
+        self.envelope = envelope or SafetyEnvelope(T_world_base=tuple(map(tuple, self.T_world_base)))
+        self.start_tolerance, self.control_period, self.settle_time = start_tolerance, control_period, settle_time
+        self.on_step: list = []  # callables f(robot) run after every physics step (monitors)
+        self.last_tracking_error = np.zeros(len(ARM_JOINT_NAMES))
+        self._render_backend, self._renderer, self._closed = render_backend, None, False
+        self._reset(np.asarray(HOME_Q if q_home is None else q_home, dtype=np.float64))
+        self._lever = self._tip_levers()
+
+    # ------------------------------------------------------------------ state
+
+    def _reset(self, q_home: np.ndarray) -> None:
+        if q_home.shape != (len(ARM_JOINT_NAMES),) or not np.all(np.isfinite(q_home)):
+            raise InputError(f"q_home must be (6,) finite joint angles, got {q_home}")
+        self.built.reset()
+        d = self.data
+        d.qpos[self._arm_qpos] = q_home
+        d.ctrl[self._arm_act] = q_home
+        self._hand_target = np.zeros(N_HAND_DOF)  # commanded h
+        self._hand_ref = np.zeros(N_HAND_DOF)  # rate-limited h the servos see now
+        self._hand_rate = np.full(N_HAND_DOF, HAND_MAX_RATE)
+        d.ctrl[self._hand_act] = self._hand_lo
+        mujoco.mj_forward(self.model, d)
+
+    def _tip_levers(self) -> np.ndarray:
+        """(6,) m: distance from each hand driver joint's axis to its fingertip, hand open (force conversion)."""
+        m, d = self.model, self.data
+        lever = np.zeros(N_HAND_DOF)
+        for i, (a, site) in enumerate(zip(self._hand_act, _TIP_SITES)):
+            j = m.actuator_trnid[a, 0]
+            arm = d.site_xpos[m.site(ROBOT_PREFIX + site).id] - d.xanchor[j]
+            lever[i] = np.linalg.norm(np.cross(arm, d.xaxis[j]))
+        return np.maximum(lever, 1e-3)
+
+    @property
+    def time(self) -> float:
+        """Simulated time (s)."""
+        return float(self.data.time)
+
+    def joint_positions(self) -> np.ndarray:
+        return self.data.qpos[self._arm_qpos].copy()
+
+    def joint_velocities(self) -> np.ndarray:
+        """Arm joint velocities (6,) rad/s."""
+        return self.data.qvel[self._arm_dof].copy()
+
+    def object_poses(self) -> np.ndarray:
+        """(n, 7) [x, y, z, qw, qx, qy, qz] of every scene object (world)."""
+        return self.built.object_poses()
+
+    def site_pose(self, name: str) -> np.ndarray:
+        """(4, 4) world pose of a robot site (``flange``, ``palm``, ``*_tip``)."""
+        sid = self.model.site(ROBOT_PREFIX + name).id
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = self.data.site_xmat[sid].reshape(3, 3), self.data.site_xpos[sid]
+        return T
+
+    def hand_pose(self) -> np.ndarray:
+        """(4, 4) world pose of the hand's root body (the 12-D action's frame)."""
+        b = self.model.body(ROBOT_PREFIX + "hand").id
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = self.data.xmat[b].reshape(3, 3), self.data.xpos[b]
+        return T
+
+    def hand_state(self) -> HandState:
+        d = self.data
+        h = np.clip((d.qpos[self._hand_qpos] - self._hand_lo) / (self._hand_hi - self._hand_lo), 0.0, 1.0)
+        force = np.abs(d.actuator_force[self._hand_act]) / self._lever
+        moving = np.abs(d.qvel[self._hand_dof]) > _MOVING_RATE
+        reached = np.abs(h - self._hand_target) < _REACHED
+        status = np.where(reached, HandStatus.POSITION_REACHED, HandStatus.FORCE_REACHED)
+        status = np.where(moving, np.where(self._hand_target >= h, HandStatus.GRASPING, HandStatus.RELEASING), status)
+        return HandState(h=h, force=force, status=status.astype(np.int64))
+
+    def contacts(self, geoms=None) -> list[tuple[str, str, float]]:
+        """Active contacts (name1, name2, dist m), optionally only those touching a geom id in ``geoms``."""
+        m, d = self.model, self.data
+        keep = None if geoms is None else set(np.asarray(geoms).tolist())
+        out = []
+        for c in d.contact[: d.ncon]:
+            if c.dist < 0 and (keep is None or c.geom1 in keep or c.geom2 in keep):
+                out.append((m.geom(c.geom1).name, m.geom(c.geom2).name, float(c.dist)))
+        return out
+
+    def object_geoms(self, k: int) -> np.ndarray:
+        """Geom ids of scene object ``k``."""
+        return np.flatnonzero(self.built.geom_instance == k + 1)
+
+    # ------------------------------------------------------------------ commands
+
+    def step(self, duration: float) -> None:
+        """Advance the simulation ``duration`` s with the current targets."""
+        for _ in range(int(round(duration / self.model.opt.timestep))):
+            self._physics_step()
+
+    def _physics_step(self) -> None:
+        dt = self.model.opt.timestep
+        gap = self._hand_target - self._hand_ref
+        self._hand_ref += np.clip(gap, -self._hand_rate * dt, self._hand_rate * dt)
+        self.data.ctrl[self._hand_act] = self._hand_lo + self._hand_ref * (self._hand_hi - self._hand_lo)
+        mujoco.mj_step(self.model, self.data)
+        for monitor in self.on_step:
+            monitor(self)
+
+    def follow_trajectory(self, q, dt) -> None:
+        self._require_open()
+        q, dt = validate_trajectory(q, dt)
+        if dt < self.control_period - 1e-12:
+            raise InputError(f"dt = {dt} s is shorter than the controller period {self.control_period} s; "
+                             "resample the trajectory (resample_trajectory)")
+        self.envelope.check(q, dt)
+        gap = np.abs(q[0] - self.joint_positions())
+        if gap.max() > self.start_tolerance:
+            j = int(np.argmax(gap))
+            raise SafetyEnvelopeError(
+                f"waypoint 0: joint {ARM_JOINT_NAMES[j]} starts {gap[j]:.4f} rad from the arm's actual position "
+                f"(start_tolerance {self.start_tolerance} rad); plan from joint_positions(); nothing was sent",
+                waypoint=0, limit="start_tolerance")
+        self._track(q, dt)
+
+    def _track(self, q: np.ndarray, dt: float) -> None:
+        h = self.model.opt.timestep
+        duration = dt * (len(q) - 1)
+        t = np.minimum(np.arange(1, int(round(duration / h)) + 1) * h, duration)  # (n,) step end times
+        knots = np.arange(len(q)) * dt
+        ref = np.stack([np.interp(t, knots, q[:, j]) for j in range(q.shape[1])], axis=1)  # (n, 6)
+        if len(q) > 1:
+            seg = np.minimum((t / dt).astype(int), len(q) - 2)
+            ctrl = ref + self._ff_gain * (np.diff(q, axis=0) / dt)[seg]
+        else:
+            ctrl = ref
+        err = np.zeros(q.shape[1])
+        for i in range(len(t)):
+            self.data.ctrl[self._arm_act] = ctrl[i]
+            self._physics_step()
+            err = np.maximum(err, np.abs(self.data.qpos[self._arm_qpos] - ref[i]))
+        self.data.ctrl[self._arm_act] = q[-1]
+        for _ in range(int(round(self.settle_time / h))):
+            self._physics_step()
+        self.last_tracking_error = np.maximum(err, np.abs(self.joint_positions() - q[-1]))
+
+    def set_hand(self, h, speed=1.0, force=1.0) -> None:
+        self._require_open()
+        h, speed, force = validate_hand_command(h, speed, force)
+        known = ~np.isnan(h)
+        self._hand_target[known] = h[known]
+        if speed is not None:
+            self._hand_rate = speed * HAND_MAX_RATE
+        if force is not None:
+            self.model.actuator_forcerange[self._hand_act] = self._hand_forcerange * force[:, None]
+
+    def wait_until_settled(self, timeout: float = 3.0, poll_s: float = 0.01, stable_s: float = 0.1) -> HandState:
+        """Steps the simulation until no hand DOF moves and h has been still for ``stable_s`` (sim) s."""
+        self._require_open()
+        start, still_since, last = self.time, self.time, self.hand_state().h
+        while True:
+            self.step(poll_s)
+            state = self.hand_state()
+            moving = [HAND_DOF_NAMES[i] for i, s in enumerate(state.status) if s in (HandStatus.GRASPING,
+                                                                                     HandStatus.RELEASING)]
+            if moving or np.abs(state.h - last).max() > 1e-3 or np.any(self._hand_ref != self._hand_target):
+                still_since, last = self.time, state.h
+            elif self.time - still_since >= stable_s:
+                return state
+            if self.time - start >= timeout:
+                raise DriverError(f"hand not settled after {timeout} s (moving: {', '.join(moving) or 'none'})")
+
+    def stop(self) -> None:
+        self.data.ctrl[self._arm_act] = self.joint_positions()
+        self._hand_target = self.hand_state().h
+        self._hand_ref = self._hand_target.copy()
+
+    def render(self, segmentation: bool = True):
+        """The scene camera's ``Observation`` (RGB, depth, ids) of the current state."""
+        self._require_open()
+        if self._renderer is None:
+            self._renderer = SceneRenderer(self.built, self._render_backend)
+        return self._renderer.observe(segmentation)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._closed = True
+
+    def _require_open(self) -> None:
+        if self._closed:
+            raise DriverError("the simulated robot is closed")
+
+
+# ---------------------------------------------------------------------- one grasp, executed
+
+
+@dataclass(frozen=True)
+class ExecutionRecord:
+    """What happened in one ``execute_grasp``.
+
+    success: the target rose by at least ``min_lift_fraction`` of the lift
+    and the hand still touched it after the hold. cause: "" on success,
+    else "collision" (robot touched something other than the target while
+    following the trajectory), "ik" (no IK solution for the lifted pose),
+    "missed" (the closed hand does not touch the target), "slip" (the
+    target did not rise with the hand, or was lost during the hold).
+    lift_height: target's rise (m) from its start to the end of the hold.
+    slip: target's displacement in the hand frame from the end of closing
+    to the end of the hold (m). contact_count: hand-target contacts at the
+    end. collisions: (robot geom, other geom) pairs touched on the way.
+    approach_push: target displacement during the approach (m).
+    tracking_error: largest arm joint tracking error over the approach (rad).
+    sim_seconds / wall_seconds: simulated and real time of the execution.
+    """
+
+    success: bool
+    cause: str
+    lift_height: float
+    slip: float
+    contact_count: int
+    collisions: tuple
+    approach_push: float
+    tracking_error: float
+    sim_seconds: float
+    wall_seconds: float
+
+
+class _CollisionMonitor:
+    """Records robot contacts with anything but the target (geom-name pairs), after each step."""
+
+    def __init__(self, robot: SimRobot, target_geoms: np.ndarray):
+        self.robot_geoms = set(robot.robot_geoms.tolist())
+        self.allowed = set(target_geoms.tolist()) | self.robot_geoms
+        self.hits: set = set()
+
+    def __call__(self, robot: SimRobot) -> None:
+        m, d = robot.model, robot.data
+        for c in d.contact[: d.ncon]:
+            if c.dist >= 0:
+                continue
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if g2 in self.robot_geoms:
+                g1, g2 = g2, g1
+            if g1 in self.robot_geoms and g2 not in self.allowed:
+                self.hits.add((m.geom(g1).name, m.geom(g2).name))
+
+
+def _hand_target_contacts(robot: SimRobot, target_geoms: np.ndarray) -> int:
+    robot_geoms, target = set(robot.robot_geoms.tolist()), set(target_geoms.tolist())
+    d = robot.data
+    return sum(1 for c in d.contact[: d.ncon] if c.dist < 0 and (
+        (c.geom1 in robot_geoms and c.geom2 in target) or (c.geom2 in robot_geoms and c.geom1 in target)))
+
+
+def _in_hand(robot: SimRobot, k: int) -> np.ndarray:
+    """Target k's position in the hand frame (3,)."""
+    T = robot.hand_pose()
+    return T[:3, :3].T @ (robot.object_poses()[k, :3] - T[:3, 3])
+
+
+def lift_trajectory(robot: SimRobot, lift: float, duration: float) -> tuple[np.ndarray, bool]:
+    """Joint trajectory (T, 6) at ``robot.control_period`` raising the flange ``lift`` m (world z), and IK ok.
+
+    IK: ``ur5_ik_nearest`` of the lifted flange pose from the current
+    joints; ``joint_path`` (rest to rest) between the two.
+    """
+    q0 = robot.joint_positions()
+    T_world = robot.site_pose("flange")  # the model's flange site is DH frame 6 (ur5.xml)
+    T_world[2, 3] += lift
+    q1, ok = _ik_nearest(jnp.asarray(np.linalg.solve(robot.T_world_base, T_world)), jnp.asarray(q0))
+    return joint_path(np.stack([q0, np.asarray(q1, np.float64)]), duration, robot.control_period), bool(ok)
+
+
+def joint_path(waypoints, duration: float, period: float = CB3_CONTROL_PERIOD) -> np.ndarray:
+    """Joint trajectory (T, 6) at spacing ``period`` through waypoints (K, 6), rest to rest at each one.
+
+    Each of the K - 1 legs takes ``duration / (K - 1)`` s with the cosine
+    time scaling ``s = (1 - cos(pi t / T_leg)) / 2`` (zero velocity at both
+    ends, bounded acceleration), so it passes ``SafetyEnvelope``'s
+    rest-at-ends acceleration check for moderate moves.
+    """
+    w = np.asarray(waypoints, dtype=np.float64)
+    if w.ndim != 2 or w.shape[0] < 2 or not np.all(np.isfinite(w)) or not duration > 0 or not period > 0:
+        raise InputError(f"joint_path needs finite waypoints (K >= 2, 6), duration > 0 and period > 0, got {w.shape}")
+    n = max(2, int(round(duration / (len(w) - 1) / period)) + 1)
+    s = (0.5 - 0.5 * np.cos(np.pi * np.linspace(0.0, 1.0, n)))[:, None]
+    legs = [a + s * (b - a) for a, b in zip(w[:-1], w[1:])]
+    return np.vstack([legs[0]] + [leg[1:] for leg in legs[1:]])
+
+
+def execute_grasp(robot: SimRobot, trajectory, dt: float, h, target: int = 0, lift: float = 0.10,
+                  hold: float = 2.0, squeeze: float = 0.1, pregrasp_margin: float = 0.2,
+                  close_time: float = 1.0, lift_time: float = 1.0, min_lift_fraction: float = 0.8) -> ExecutionRecord:
+    """Follow ``trajectory`` (T, 6) with the hand pre-shaped, close to h (+ squeeze), lift, hold; judge.
+
+    Pre-shape: the bending DOFs of h (6,) opened by ``pregrasp_margin``
+    (thumb rotation as in h), settled before the approach. Closing: h,
+    then h + ``squeeze`` on the bending DOFs, ``close_time`` s in all.
+    Lift: ``lift`` m in ``lift_time`` s (``lift_trajectory``), then
+    ``hold`` s. Raises what ``follow_trajectory`` / ``set_hand`` raise for
+    bad input (nothing moves). See ``ExecutionRecord`` for the verdict.
+    """
+    wall, t0 = _time.perf_counter(), robot.time
+    h, _, _ = validate_hand_command(h)
+    if np.any(np.isnan(h)):
+        raise InputError("execute_grasp needs a complete h (no NaN)")
+    n_obj = len(robot.built.object_body)
+    if not 0 <= target < n_obj:
+        raise InputError(f"target must index one of the scene's {n_obj} objects, got {target}")
+    pre, sq = h.copy(), h.copy()
+    pre[BEND_DOFS] = np.clip(h[BEND_DOFS] - pregrasp_margin, 0.0, 1.0)
+    sq[BEND_DOFS] = np.clip(h[BEND_DOFS] + squeeze, 0.0, 1.0)
+    geoms = robot.object_geoms(target)
+    start = robot.object_poses()[target, :3].copy()
+    robot.set_hand(pre)
+    robot.wait_until_settled()
+    monitor = _CollisionMonitor(robot, geoms)
+    robot.on_step.append(monitor)
+    try:
+        robot.follow_trajectory(trajectory, dt)
+    finally:
+        robot.on_step.remove(monitor)
+    tracking = float(robot.last_tracking_error.max())
+    push = float(np.linalg.norm(robot.object_poses()[target, :3] - start))
+    robot.set_hand(h)
+    robot.step(close_time / 2)
+    robot.set_hand(sq)
+    robot.step(close_time / 2)
+    closed_in_hand = _in_hand(robot, target)
+    touching = _hand_target_contacts(robot, geoms)
+    q_lift, ok = lift_trajectory(robot, lift, lift_time)
+    if ok and touching:
+        robot.follow_trajectory(q_lift, robot.control_period)
+        robot.step(hold)
+    rise = float(robot.object_poses()[target, 2] - start[2])
+    slip = float(np.linalg.norm(_in_hand(robot, target) - closed_in_hand))
+    count = _hand_target_contacts(robot, geoms)
+    if monitor.hits:
+        cause = "collision"
+    elif not ok:
+        cause = "ik"
+    elif not touching:
+        cause = "missed"
+    elif rise < min_lift_fraction * lift or count == 0:
+        cause = "slip"
+    else:
+        cause = ""
+    return ExecutionRecord(success=cause == "", cause=cause, lift_height=rise, slip=slip, contact_count=count,
+                           collisions=tuple(sorted(monitor.hits)), approach_push=push, tracking_error=tracking,
+                           sim_seconds=robot.time - t0, wall_seconds=_time.perf_counter() - wall)
