@@ -7,8 +7,9 @@ Shared by ``tests/test_quality.py`` and ``experiments/bench_quality.py``:
   iff W positively spans R^6, i.e. rank W = 6 and some strictly positive
   combination of the wrenches vanishes; ``linprog`` maximises the margin s in
   sum_i l_i w_i = 0, l_i >= s, sum_i l_i = 1.
-- :func:`qp_distance`: distance from the origin to conv(W) with SLSQP on the
-  simplex, polished on its support and certified by the duality gap.
+- :func:`qp_distance`: distance from the origin to conv(W) by NNLS (the
+  simplex constraint as a heavy row), polished on its support and certified by
+  the duality gap.
 - :func:`random_contact_sets`: contacts on random ellipsoids (mixed closure),
   normals confined to a half-space (no closure), and near-degenerate sets.
 """
@@ -18,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linprog, minimize
+from scipy.optimize import linprog, nnls
 from scipy.spatial import ConvexHull, QhullError
 
 # Relative singular value below which a wrench set counts as rank deficient.
@@ -134,8 +135,9 @@ def lp_force_closure(wrenches: np.ndarray) -> tuple[bool, float]:
     """(verdict, margin): positive spanning of R^6 via linprog plus a rank check.
 
     margin: the LP's s (> 0 iff a strictly positive vanishing combination
-    exists), -1 if the LP is infeasible (origin outside the hull), and 0 for a
-    rank-deficient set (then the origin cannot be interior).
+    exists), -1 if the LP is infeasible (origin outside the hull), 0 for a
+    rank-deficient set (then the origin cannot be interior), NaN where no HiGHS
+    method converged.
     """
     k = wrenches.shape[0]
     # variables [l_1..l_k, s]; maximise s
@@ -147,11 +149,14 @@ def lp_force_closure(wrenches: np.ndarray) -> tuple[bool, float]:
     b_eq = np.zeros(7)
     b_eq[6] = 1.0
     a_ub = np.hstack([-np.eye(k), np.ones((k, 1))])  # s - l_i <= 0
-    res = linprog(c, A_ub=a_ub, b_ub=np.zeros(k), A_eq=a_eq, b_eq=b_eq, bounds=[(0, None)] * k + [(None, None)], method="highs")
+    for method in ("highs", "highs-ipm", "highs-ds"):  # fall back where HiGHS' default stalls
+        res = linprog(c, A_ub=a_ub, b_ub=np.zeros(k), A_eq=a_eq, b_eq=b_eq, bounds=[(0, None)] * k + [(None, None)], method=method)
+        if res.status in (0, 2):
+            break
     if res.status == 2:
         return False, -1.0
     if res.status != 0:
-        raise RuntimeError(f"linprog failed: {res.message}")
+        return False, float("nan")  # undecided: no method converged (near-degenerate sets)
     s = float(res.x[-1])
     sv = np.linalg.svd(wrenches, compute_uv=False)
     if sv[-1] <= RANK_TOL * max(sv[0], 1e-300):
@@ -159,25 +164,21 @@ def lp_force_closure(wrenches: np.ndarray) -> tuple[bool, float]:
     return s > 0, s
 
 
-def qp_distance(wrenches: np.ndarray) -> tuple[float, float]:
+def qp_distance(wrenches: np.ndarray, weight: float = 1e4) -> tuple[float, float]:
     """(distance from the origin to conv(W), certified lower bound on it).
 
-    SLSQP on the simplex, then the exact affine minimiser on its support; the
-    lower bound min_i w_i . x / |x| follows from the separating hyperplane.
+    ``scipy.optimize.nnls`` on [W^T; r 1^T] l = [0; r] (the simplex constraint
+    as a heavy row, r = weight), then the exact affine minimiser on the
+    solution's support; the lower bound min_i w_i . x / |x| follows from the
+    separating hyperplane through x.
     """
     k = wrenches.shape[0]
-    gram = wrenches @ wrenches.T
-    res = minimize(
-        lambda l: l @ gram @ l,
-        np.full(k, 1.0 / k),
-        jac=lambda l: 2.0 * gram @ l,
-        bounds=[(0.0, 1.0)] * k,
-        constraints=[{"type": "eq", "fun": lambda l: np.sum(l) - 1.0, "jac": lambda l: np.ones(k)}],
-        method="SLSQP",
-        options={"ftol": 1e-16, "maxiter": 500},
-    )
-    x = wrenches.T @ res.x
-    support = res.x > 1e-9
+    a = np.vstack([wrenches.T, np.full((1, k), weight)])
+    b = np.concatenate([np.zeros(6), [weight]])
+    lam, _ = nnls(a, b, maxiter=50 * k)
+    lam = lam / lam.sum()
+    x = wrenches.T @ lam
+    support = lam > 1e-12
     pts = wrenches[support]
     if 1 <= pts.shape[0] <= 7:  # polish: min-norm point of the support's affine hull
         m = np.block([[pts @ pts.T, np.ones((pts.shape[0], 1))], [np.ones((1, pts.shape[0])), np.zeros((1, 1))]])

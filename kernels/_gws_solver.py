@@ -52,21 +52,15 @@ def _walk_frames(w_t: jnp.ndarray) -> jnp.ndarray:
     ridge = 1e-9 * jnp.maximum(jnp.sum(jnp.diagonal(cov, axis1=0, axis2=1), axis=-1), jnp.finfo(dtype).tiny)
     cov = cov + ridge[None, None] * jnp.eye(6, dtype=dtype)[:, :, None]
     first = -cholesky_solve(cholesky(cov, ridge), mean)  # (6, C)
-    fixed = jnp.asarray(_fixed_frame(), dtype)
-    # Gram-Schmidt of [first, f_0..f_5]: seven orthogonal vectors in R^6, so one
-    # residual vanishes; drop the smallest and keep the other five.
-    cols = [_unit_columns(first, fixed[:, 0])]
-    residual = []
-    for j in range(6):
-        v = jnp.broadcast_to(fixed[:, j][:, None], first.shape)
-        for c in cols:
-            v = v - jnp.sum(v * c, axis=0)[None] * c
-        sq = jnp.sum(v * v, axis=0)
-        residual.append(sq)
-        cols.append(jnp.where((sq > 1e-12)[None], v / jnp.sqrt(jnp.where(sq > 1e-12, sq, 1.0))[None], 0.0))
-    drop = jnp.argmin(jnp.stack(residual), axis=0)  # (C,)
-    kept = [cols[0]] + [jnp.where((slot < drop)[None], cols[1 + slot], cols[2 + slot]) for slot in range(5)]
-    return jnp.stack(kept, axis=1)  # (6, 6, C): column j is axis j of the frame
+    fixed = jnp.asarray(_fixed_frame(), dtype)  # (6, 6)
+    # Householder reflection taking the fixed frame's first axis f_0 to the unit
+    # first direction u: R = H F is orthonormal with R e_1 = u.
+    u = _unit_columns(first, fixed[:, 0])
+    v = fixed[:, :1] - u  # (6, C)
+    vv = jnp.sum(v * v, axis=0)
+    scale = jnp.where(vv > 1e-12, 2.0 / jnp.where(vv > 1e-12, vv, 1.0), 0.0)  # u = f_0: H = I
+    proj = jnp.sum(v[:, None, :] * fixed[:, :, None], axis=0)  # (6, C): v . f_j
+    return fixed[:, :, None] - scale[None, None] * v[:, None, :] * proj[None]  # (6, 6, C)
 
 
 def _unit_columns(v: jnp.ndarray, fallback: np.ndarray) -> jnp.ndarray:
@@ -75,23 +69,43 @@ def _unit_columns(v: jnp.ndarray, fallback: np.ndarray) -> jnp.ndarray:
     return jnp.where(ok[None], v / jnp.sqrt(jnp.where(ok, sq, 1.0))[None], fallback[:, None])
 
 
-def _chunk_directions(wrenches: jnp.ndarray, num_starts: int, budget: int) -> jnp.ndarray:
-    """(C, k, 6) -> (C, 4, 6): walk candidates (3), then -x*/|x*|."""
+def _chunk_directions(wrenches: jnp.ndarray, num_starts: int, budget: int):
+    """(C, k, 6) -> directions (C, 4, 6), rows (C, 4, 7) int32, weights (C, 4, 7).
+
+    Candidates: the walks' farthest point, the running walk's point, a
+    recession direction (or a repeat), -x*/|x*|. rows/weights: the KKT weights
+    of each (d epsilon / d w_row = weight * u); the last two use Wolfe's.
+    """
     dtype = wrenches.dtype
     w_t = jnp.transpose(wrenches, (1, 2, 0))  # (k, 6, C) batch last
     frame = _walk_frames(w_t)  # (6, 6, C)
     w_frame = jnp.sum(w_t[:, :, None, :] * frame[None], axis=1)  # (k, 6, C) = W R
-    walked, _ = multi_walk(w_frame, num_starts, budget)  # (3, 6, C) in the frame
+    walked, walk_rows, walk_weights, _ = multi_walk(w_frame, num_starts, budget)  # (3, 6, C), (2, 6, C) x 2
     walked = jnp.sum(frame[None] * walked[:, None, :, :], axis=2)  # u = R u'
-    nearest, _ = min_norm_points(w_t)  # (6, C)
+    nearest, corral_rows, corral_weights, _ = min_norm_points(w_t)  # (6, C), (7, C) x 2
     sq = jnp.sum(nearest * nearest, axis=0)
     ok = sq > jnp.finfo(dtype).tiny
     outward = jnp.where(ok[None], -nearest / jnp.sqrt(jnp.where(ok, sq, 1.0))[None], walked[0])
-    return jnp.transpose(jnp.concatenate([walked, outward[None]], axis=0), (2, 0, 1))
+    directions = jnp.concatenate([walked, outward[None]], axis=0)  # (4, 6, C)
+    pad_rows = jnp.zeros((2, 1) + walk_rows.shape[2:], jnp.int32)
+    rows = jnp.concatenate(
+        [jnp.concatenate([walk_rows, pad_rows], axis=1), jnp.broadcast_to(corral_rows[None], (2,) + corral_rows.shape)]
+    )
+    weights = jnp.concatenate(
+        [
+            jnp.concatenate([walk_weights, jnp.zeros((2, 1) + walk_weights.shape[2:], dtype)], axis=1),
+            jnp.broadcast_to(corral_weights[None], (2,) + corral_weights.shape),
+        ]
+    )
+    return (
+        jnp.transpose(directions, (2, 0, 1)),
+        jnp.transpose(rows, (2, 0, 1)),
+        jnp.transpose(weights, (2, 0, 1)),
+    )
 
 
-def _flat_directions(wrenches: jnp.ndarray, num_starts: int, budget: int) -> jnp.ndarray:
-    """(N, k, 6) -> (N, 4, 6), in chunks of CHUNK grasps."""
+def _flat_directions(wrenches: jnp.ndarray, num_starts: int, budget: int):
+    """(N, k, 6) -> the three outputs of :func:`_chunk_directions` for N grasps, in chunks."""
     n, k, _ = wrenches.shape
     chunk = min(CHUNK, n)
     pad = (-n) % chunk
@@ -99,26 +113,29 @@ def _flat_directions(wrenches: jnp.ndarray, num_starts: int, budget: int) -> jnp
         wrenches = jnp.concatenate([wrenches, jnp.broadcast_to(wrenches[:1], (pad, k, 6))])
     chunks = wrenches.reshape(-1, chunk, k, 6)
     if chunks.shape[0] == 1:
-        out = _chunk_directions(chunks[0], num_starts, budget)[None]
+        out = tuple(o[None] for o in _chunk_directions(chunks[0], num_starts, budget))
     else:
         out = jax.lax.map(lambda w: _chunk_directions(w, num_starts, budget), chunks)
-    return out.reshape(-1, NUM_CANDIDATES, 6)[:n]
+    return tuple(o.reshape((-1,) + o.shape[2:])[:n] for o in out)
 
 
 @functools.lru_cache(maxsize=None)
 def directions_fn(num_starts: int, budget: int):
-    """custom_vmap: under vmap the batch reaches the batch-last solver as one array."""
+    """custom_vmap: under vmap the batch reaches the batch-last solver as one array.
+
+    (..., k, 6) -> directions (..., 4, 6), rows (..., 4, 7), weights (..., 4, 7).
+    """
 
     @custom_vmap
-    def directions(wrenches):  # (..., k, 6) -> (..., 4, 6)
+    def directions(wrenches):
         lead = wrenches.shape[:-2]
         flat = wrenches.reshape((-1,) + wrenches.shape[-2:])
-        return _flat_directions(flat, num_starts, budget).reshape(lead + (NUM_CANDIDATES, 6))
+        return tuple(o.reshape(lead + o.shape[1:]) for o in _flat_directions(flat, num_starts, budget))
 
     @directions.def_vmap
     def _rule(axis_size, in_batched, wrenches):
         if not in_batched[0]:
             wrenches = jnp.broadcast_to(wrenches, (axis_size,) + wrenches.shape)
-        return directions(wrenches), True
+        return directions(wrenches), (True, True, True)
 
     return directions

@@ -1,9 +1,10 @@
-"""Tiny dense linear algebra unrolled into elementwise ops (private).
+"""Tiny dense linear algebra on batch-last arrays (private).
 
-``jnp.linalg`` on a vmapped batch of 6x6 or 7x7 matrices calls LAPACK once per
-matrix on CPU (measured here: ``eigh`` 6 us, ``solve`` 0.8 us per 6x6 matrix in
-a batch of 10,000); these unrolled versions fuse into a few vectorised loops over
-the batch instead. Shapes are static and small.
+``jnp.linalg`` on a batch of 6x6 or 7x7 matrices calls LAPACK once per matrix
+on CPU (measured here: ``eigh`` 6 us, ``solve`` 0.8 us per 6x6 matrix in a
+batch of 10,000). These versions act on (n, n, ...) arrays with the batch in
+the trailing axes and unroll over columns, so each step is one vectorised
+operation over the whole batch.
 """
 
 from __future__ import annotations
@@ -11,41 +12,34 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 
-def cholesky(a: jnp.ndarray, floor) -> list[list]:
-    """Lower Cholesky factor of symmetric positive definite a (n, n, ...), as nested lists.
+def cholesky(a: jnp.ndarray, floor) -> jnp.ndarray:
+    """Lower Cholesky factor L (n, n, ...) of symmetric positive definite a (n, n, ...).
 
-    Diagonal pivots are clamped below at ``floor`` (> 0), so the factor stays
-    finite when a is (numerically) singular; callers regularise a beforehand.
+    Pivots are clamped below at ``floor`` (> 0, broadcastable to the batch), so
+    L stays finite when a is (numerically) singular; callers regularise a.
     """
     n = a.shape[0]
-    lower = [[None] * n for _ in range(n)]
+    rows = jnp.arange(n).reshape((n,) + (1,) * (a.ndim - 2))
+    cols = []
     for j in range(n):
-        acc = a[j, j]
+        v = a[:, j]
         for p in range(j):
-            acc = acc - lower[j][p] * lower[j][p]
-        d = jnp.sqrt(jnp.maximum(acc, floor))
-        lower[j][j] = d
-        for i in range(j + 1, n):
-            acc = a[i, j]
-            for p in range(j):
-                acc = acc - lower[i][p] * lower[j][p]
-            lower[i][j] = acc / d
-    return lower
+            v = v - cols[p] * cols[p][j][None]
+        d = jnp.sqrt(jnp.maximum(v[j], floor))
+        cols.append(jnp.where(rows >= j, v / d[None], 0.0))
+    return jnp.stack(cols, axis=1)
 
 
-def cholesky_solve(lower: list[list], b: jnp.ndarray) -> jnp.ndarray:
-    """Solve L L^T x = b for the factor from :func:`cholesky`; b (n, ...) -> (n, ...)."""
-    n = len(lower)
-    z = [None] * n
-    for i in range(n):
-        acc = b[i]
-        for p in range(i):
-            acc = acc - lower[i][p] * z[p]
-        z[i] = acc / lower[i][i]
-    x = [None] * n
-    for i in reversed(range(n)):
-        acc = z[i]
-        for p in range(i + 1, n):
-            acc = acc - lower[p][i] * x[p]
-        x[i] = acc / lower[i][i]
-    return jnp.stack(x)
+def cholesky_solve(lower: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """Solve L L^T x = b for L from :func:`cholesky`; b (n, ...) -> (n, ...)."""
+    n = lower.shape[0]
+    rows = jnp.arange(n).reshape((n,) + (1,) * (b.ndim - 1))
+    z = b
+    for j in range(n):  # forward: L z = b, column by column
+        zj = (z[j] / lower[j, j])[None]
+        z = jnp.where(rows == j, zj, jnp.where(rows > j, z - lower[:, j] * zj, z))
+    x = z
+    for j in reversed(range(n)):  # backward: L^T x = z, using row j of L
+        xj = (x[j] / lower[j, j])[None]
+        x = jnp.where(rows == j, xj, jnp.where(rows < j, x - lower[j] * xj, x))
+    return x

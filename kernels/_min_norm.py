@@ -30,6 +30,7 @@ MAX_STEPS = 40  # major + minor steps; a cap, not a budget (typical: 8-20)
 
 class _State(NamedTuple):
     points: jnp.ndarray  # (7, 6, N) corral points (inactive rows: anything finite)
+    rows: jnp.ndarray  # (7, N) int32 their indices among the wrenches
     weights: jnp.ndarray  # (7, N) convex weights, 0 on inactive rows
     active: jnp.ndarray  # (7, N) bool
     done: jnp.ndarray  # (N,) bool
@@ -77,7 +78,9 @@ def _step(wrenches: jnp.ndarray, state: _State, tol_gap: jnp.ndarray, ridge: jnp
     converged = jnp.sum(x * x, axis=0) - low <= tol_gap
     full = jnp.all(state.active, axis=0)
     enter = first_index(~state.active) & ~(converged | full)[None]  # (7, N)
-    entering = jnp.sum(wrenches * first_index(scores == low[None]).astype(dtype)[:, None, :], axis=0)  # (6, N)
+    lowest = first_index(scores == low[None])  # (k, N)
+    entering = jnp.sum(wrenches * lowest.astype(dtype)[:, None, :], axis=0)  # (6, N)
+    entering_row = jnp.sum(jnp.where(lowest, jnp.arange(wrenches.shape[0])[:, None], 0), axis=0).astype(jnp.int32)
     points_major = jnp.where(enter[:, None, :], entering[None], state.points)
 
     live = ~state.done
@@ -85,6 +88,7 @@ def _step(wrenches: jnp.ndarray, state: _State, tol_gap: jnp.ndarray, ridge: jnp
     major_live = ~minor & live
     return _State(
         points=jnp.where(major_live[None, None], points_major, state.points),
+        rows=jnp.where(enter & major_live[None], entering_row[None], state.rows),
         weights=jnp.where(minor_live[None], w_minor, jnp.where(major_live[None], jnp.where(enter, 0.0, alpha), w)),
         active=jnp.where(minor_live[None], state.active & ~drop, state.active | (enter & major_live[None])),
         done=state.done | (major_live & (converged | full)),
@@ -92,8 +96,11 @@ def _step(wrenches: jnp.ndarray, state: _State, tol_gap: jnp.ndarray, ridge: jnp
     )
 
 
-def min_norm_points(wrenches: jnp.ndarray, max_steps: int = MAX_STEPS) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Nearest points of conv(wrenches[..., n]) to the origin, (6, N), and convergence (N,).
+def min_norm_points(wrenches: jnp.ndarray, max_steps: int = MAX_STEPS):
+    """Nearest points x of conv(wrenches[..., n]) to the origin.
+
+    Returns (x (6, N), rows (7, N) int32, weights (7, N), converged (N,)):
+    x = sum_s weights_s wrenches[rows_s] (weights convex, 0 off the corral).
 
     wrenches: (k, 6, N). Exact up to rounding (duality gap below 64 machine
     epsilons of the largest squared wrench norm) unless the step cap is hit.
@@ -104,11 +111,15 @@ def min_norm_points(wrenches: jnp.ndarray, max_steps: int = MAX_STEPS) -> tuple[
     scale2 = jnp.maximum(jnp.max(sq, axis=0), float(jnp.finfo(dtype).tiny))  # (N,)
     tol_gap = 64.0 * eps * scale2
     ridge = (16.0 if dtype == jnp.float64 else 64.0) * eps * scale2
-    start = jnp.sum(wrenches * first_index(sq == jnp.min(sq, axis=0)[None]).astype(dtype)[:, None, :], axis=0)
+    smallest = first_index(sq == jnp.min(sq, axis=0)[None])
+    start = jnp.sum(wrenches * smallest.astype(dtype)[:, None, :], axis=0)
     n = wrenches.shape[-1]
     first_slot = jnp.asarray(np.arange(CORRAL_SIZE) == 0)[:, None]
     state = _State(
         points=jnp.zeros((CORRAL_SIZE, 6, n), dtype).at[0].set(start),
+        rows=jnp.zeros((CORRAL_SIZE, n), jnp.int32).at[0].set(
+            jnp.sum(jnp.where(smallest, jnp.arange(wrenches.shape[0])[:, None], 0), axis=0).astype(jnp.int32)
+        ),
         weights=jnp.broadcast_to(first_slot, (CORRAL_SIZE, n)).astype(dtype),
         active=jnp.broadcast_to(first_slot, (CORRAL_SIZE, n)),
         done=jnp.zeros(n, bool),
@@ -119,4 +130,5 @@ def min_norm_points(wrenches: jnp.ndarray, max_steps: int = MAX_STEPS) -> tuple[
         lambda s: _step(wrenches, s, tol_gap, ridge),
         state,
     )
-    return jnp.sum(state.weights[:, None, :] * state.points, axis=0), state.done
+    x = jnp.sum(state.weights[:, None, :] * state.points, axis=0)
+    return x, state.rows, jnp.where(state.active, state.weights, 0.0), state.done

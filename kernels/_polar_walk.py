@@ -57,11 +57,13 @@ class _Lanes(NamedTuple):
     basis: jnp.ndarray  # (6, 6, L) E; column q is a move direction
     y: jnp.ndarray  # (6, L) current point of P
     slack: jnp.ndarray  # (k, L) b - W y >= 0
-    basic: jnp.ndarray  # (6, L) bool: column q is tied to an active constraint
+    basic_row: jnp.ndarray  # (6, L) int32 constraint tied to column q (-1: free column)
     walk_step: jnp.ndarray  # (L,) int32 steps into the current walk
     start: jnp.ndarray  # (L,) int32 index of the current walk
-    best: jnp.ndarray  # (6, L) farthest vertex found by finished walks
+    best: jnp.ndarray  # (6, L) farthest point of P reached so far
     best_sq: jnp.ndarray  # (L,) its |y|^2 (0: none yet)
+    best_rows: jnp.ndarray  # (6, L) int32 its active constraints (-1: none)
+    best_mu: jnp.ndarray  # (6, L) their multipliers: y = sum_q mu_q w_{row_q}
     ray: jnp.ndarray  # (6, L) recession direction once unbounded, else 0
     unbounded: jnp.ndarray  # (L,) bool
 
@@ -124,7 +126,7 @@ def _step(lanes: _Lanes, wrenches, wnorm, rhs, num_starts: int, bits: int, tol_r
     finite = jnp.isfinite(steps)
     t_fin = jnp.where(finite, steps, 0.0)
     gain = 2.0 * t_fin * jnp.concatenate([y_e, -y_e]) + t_fin**2 * jnp.concatenate([enorm, enorm]) ** 2
-    free = ~lanes.basic
+    free = lanes.basic_row < 0
     first_move = jnp.asarray(FIRST_MOVES)[lanes.start % 12]  # (L,)
     allowed = jnp.where(
         (lanes.walk_step == 0)[None],
@@ -147,7 +149,7 @@ def _step(lanes: _Lanes, wrenches, wnorm, rhs, num_starts: int, bits: int, tol_r
     move_on = jnp.arange(12)[:, None] == move[None]
     q = move % 6
     sigma = jnp.where(move >= 6, -1.0, 1.0).astype(dtype)
-    t = jnp.where(stop, 0.0, jnp.sum(jnp.where(move_on, t_fin, 0.0), axis=0))
+    t = jnp.where(stop, 0.0, jnp.sum(jnp.where(move_on, t_fin, 0.0), axis=0))  # (L,)
     row = jnp.max(jnp.where(move_on, rows, 0), axis=0)
     q_on = jnp.arange(6)[:, None] == q[None]  # (6, L)
     i_on = (jnp.arange(k)[:, None] == row[None]) & ~stop[None]  # (k, L)
@@ -155,7 +157,7 @@ def _step(lanes: _Lanes, wrenches, wnorm, rhs, num_starts: int, bits: int, tol_r
     col_e = jnp.sum(jnp.where(q_on[None], lanes.basis, 0.0), axis=1)  # (6, L)
     row_t = jnp.sum(jnp.where(i_on[:, None], t_mat, 0.0), axis=0)  # (6, L)
     pivot = jnp.sum(jnp.where(q_on, row_t, 0.0), axis=0)
-    pivot = jnp.where(stop | (pivot == 0), 1.0, pivot)
+    pivot = jnp.where(stop | (pivot == 0), 1.0, pivot)[None]
     new_col_t = col_t / pivot
     new_col_e = col_e / pivot
     row_t = jnp.where(stop[None], 0.0, row_t)
@@ -164,7 +166,7 @@ def _step(lanes: _Lanes, wrenches, wnorm, rhs, num_starts: int, bits: int, tol_r
     restart = stop & ~exhausted
     bounded_end = ~is_unbounded & (y_sq > lanes.best_sq) & (lanes.walk_step > 0)
     new_unbounded = restart & is_unbounded & ~lanes.unbounded
-    ray_on = (jnp.arange(6)[:, None] == (ray_move % 6)[None]).astype(dtype) * jnp.where(ray_move >= 6, -1.0, 1.0)
+    ray_on = (jnp.arange(6)[:, None] == (ray_move % 6)[None]).astype(dtype) * jnp.where(ray_move >= 6, -1.0, 1.0)[None]
     ray_dir = jnp.sum(lanes.basis * ray_on[None].astype(dtype), axis=1)
     eye = jnp.eye(6, dtype=dtype)[:, :, None]
 
@@ -178,11 +180,13 @@ def _step(lanes: _Lanes, wrenches, wnorm, rhs, num_starts: int, bits: int, tol_r
         basis=jnp.where(restart[None, None], eye, basis),
         y=jnp.where(restart[None], 0.0, lanes.y + (t * sigma)[None] * col_e),
         slack=jnp.where(restart[None], rhs, slack),
-        basic=jnp.where(restart[None], False, lanes.basic | (q_on & ~stop[None])),
+        basic_row=jnp.where(restart[None], -1, jnp.where(q_on & ~stop[None], row[None], lanes.basic_row)),
         walk_step=jnp.where(restart, 0, lanes.walk_step + 1),
         start=lanes.start + restart,
         best=jnp.where(bounded_end[None], lanes.y, lanes.best),
         best_sq=jnp.where(bounded_end, y_sq, lanes.best_sq),
+        best_rows=jnp.where(bounded_end[None], lanes.basic_row, lanes.best_rows),
+        best_mu=jnp.where(bounded_end[None], y_e, lanes.best_mu),
         ray=jnp.where(new_unbounded[None], ray_dir, lanes.ray),
         unbounded=lanes.unbounded | new_unbounded,
     )
@@ -193,10 +197,13 @@ def multi_walk(wrenches: jnp.ndarray, num_starts: int, budget: int):
 
     wrenches: (k, 6, L), one grasp per lane (already in the walk frame).
     num_starts: walks per lane at most; budget: static total steps per lane.
-    Returns (3, 6, L) unit candidate directions: the farthest vertex over
-    finished walks, the running walk's point, and a recession direction where
-    the polar is unbounded (L,) bool, the second output. Missing entries repeat
-    an earlier one (never 0).
+    Returns (directions (3, 6, L), rows (2, 6, L), weights (2, 6, L),
+    unbounded (L,)). Directions: the farthest point of P reached (unit), the
+    running walk's point, and a recession direction where P is unbounded
+    (``unbounded``); missing entries repeat an earlier one (never 0). For the
+    first two, rows/weights are the active constraints and their normalised
+    multipliers (y proportional to sum_q weight_q w_{row_q}; weights sum to 1,
+    0 on free columns): the KKT weights that make d epsilon / d w_i = weight_i u.
     """
     k, _, lanes_n = wrenches.shape
     dtype = wrenches.dtype
@@ -209,11 +216,13 @@ def multi_walk(wrenches: jnp.ndarray, num_starts: int, budget: int):
         basis=jnp.broadcast_to(jnp.eye(6, dtype=dtype)[:, :, None], (6, 6, lanes_n)),
         y=jnp.zeros((6, lanes_n), dtype),
         slack=jnp.broadcast_to(rhs, (k, lanes_n)),
-        basic=jnp.zeros((6, lanes_n), bool),
+        basic_row=jnp.full((6, lanes_n), -1, jnp.int32),
         walk_step=jnp.zeros(lanes_n, jnp.int32),
         start=jnp.zeros(lanes_n, jnp.int32),
         best=jnp.zeros((6, lanes_n), dtype),
         best_sq=jnp.zeros(lanes_n, dtype),
+        best_rows=jnp.full((6, lanes_n), -1, jnp.int32),
+        best_mu=jnp.zeros((6, lanes_n), dtype),
         ray=jnp.zeros((6, lanes_n), dtype),
         unbounded=jnp.zeros(lanes_n, bool),
     )
@@ -225,7 +234,14 @@ def multi_walk(wrenches: jnp.ndarray, num_starts: int, budget: int):
     best = _unit(state.best, current)
     current = _unit(state.y, best)
     ray = jnp.where(state.unbounded[None], _unit(state.ray, best), best)
-    return jnp.stack([best, current, ray]), state.unbounded
+    y_e = jnp.sum(state.y[:, None, :] * state.basis, axis=0)
+    has_best = state.best_sq > 0
+    rows = jnp.stack([jnp.where(has_best[None], state.best_rows, state.basic_row), state.basic_row])
+    weights = jnp.stack([jnp.where(has_best[None], state.best_mu, y_e), y_e])
+    weights = jnp.where(rows >= 0, jnp.maximum(weights, 0.0), 0.0)
+    total = jnp.sum(weights, axis=1, keepdims=True)
+    weights = weights / jnp.where(total > 0, total, 1.0)
+    return jnp.stack([best, current, ray]), jnp.maximum(rows, 0), weights, state.unbounded
 
 
 def _unit(v: jnp.ndarray, fallback: jnp.ndarray) -> jnp.ndarray:

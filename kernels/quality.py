@@ -73,20 +73,29 @@ def _check(wrenches) -> jnp.ndarray:
     return wrenches
 
 
-def candidate_directions(wrenches: jnp.ndarray, budget: int = DEFAULT_BUDGET) -> jnp.ndarray:
-    """Directions whose support values bound epsilon from above, (4, 6) unit rows.
+def solve(wrenches: jnp.ndarray, budget: int = DEFAULT_BUDGET):
+    """The exact solver's output for one grasp, constant for autodiff.
 
-    wrenches: (k, 6). budget: static pivot steps of the polar walks. Rows: the
-    farthest polar vertex the walks reached, the last walk's point, a recession
-    direction where the polar is unbounded (else a repeat), and -x*/|x*| for
-    the point x* of the hull nearest the origin. Constant for autodiff. Under
+    wrenches: (k, 6). budget: static pivot steps of the polar walks.
+    Returns (directions (4, 6) unit rows, rows (4, 7) int32, weights (4, 7)).
+    Directions: the farthest polar vertex the walks reached, the last walk's
+    point, a recession direction where the polar is unbounded (else a repeat),
+    and -x*/|x*| for the point x* of the hull nearest the origin; each bounds
+    epsilon from above through its support value. rows/weights: the KKT weights
+    of each (convex; the hull point sum_j weight_j w_{row_j} lies on the
+    supporting plane), so that d epsilon / d w_{row_j} = weight_j u. Under
     ``jax.vmap`` the whole batch goes to the batch-last solver in one call
     (``custom_vmap``).
     """
     wrenches = jax.lax.stop_gradient(_check(wrenches))
     if int(budget) < 1:
         raise ValueError(f"budget must be an int >= 1 (pivot steps), got {budget!r}")
-    return jax.lax.stop_gradient(directions_fn(MAX_STARTS, int(budget))(wrenches))
+    return tuple(jax.lax.stop_gradient(o) for o in directions_fn(MAX_STARTS, int(budget))(wrenches))
+
+
+def candidate_directions(wrenches: jnp.ndarray, budget: int = DEFAULT_BUDGET) -> jnp.ndarray:
+    """The solver's candidate directions, (4, 6) unit rows (:func:`solve`)."""
+    return solve(wrenches, budget)[0]
 
 
 def support(wrenches: jnp.ndarray, directions: jnp.ndarray) -> jnp.ndarray:
@@ -100,9 +109,18 @@ def epsilon(wrenches: jnp.ndarray, budget: int = DEFAULT_BUDGET) -> jnp.ndarray:
     wrenches: (k, 6). > 0: force closure, the radius of the largest
     origin-centred ball in the hull; <= 0: minus the distance from the origin to
     the hull. budget: static pivot steps of the polar walks (module docs).
+    Value: min over the solver's directions of the support function. Gradient:
+    d epsilon / d w_i = lambda_i u* (envelope theorem; lambda the KKT weights of
+    the minimising direction u*), exact wherever epsilon is differentiable.
     """
     wrenches = _check(wrenches)
-    return jnp.min(support(wrenches, candidate_directions(wrenches, budget)))
+    directions, rows, weights = solve(wrenches, budget)
+    values = support(wrenches, directions)  # (4,)
+    best = jnp.argmin(values)
+    u = directions[best]
+    picked = jnp.sum(weights[best][:, None] * jnp.take(wrenches, rows[best], axis=0), axis=0)  # (6,)
+    linear = picked @ u  # equals the value at an exact KKT point; carries the gradient
+    return jax.lax.stop_gradient(values[best] - linear) + linear
 
 
 def force_closure_tolerance(wrenches: jnp.ndarray) -> jnp.ndarray:
@@ -171,6 +189,6 @@ def enclosing_radius(wrenches: jnp.ndarray, row_mask: jnp.ndarray | None = None)
     wrenches = _check(wrenches)
     weight = jnp.ones(wrenches.shape[0], wrenches.dtype) if row_mask is None else jnp.asarray(row_mask, wrenches.dtype)
     centre = jnp.sum(weight[:, None] * wrenches, axis=0) / jnp.maximum(jnp.sum(weight), 1.0)
-    sq = jnp.max(jnp.where(weight > 0, jnp.sum((wrenches - centre) ** 2, axis=-1), 0.0))
+    sq = jnp.max(jnp.where(weight > 0, jnp.sum((wrenches - centre[None, :]) ** 2, axis=-1), 0.0))
     ok = sq > 0
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)

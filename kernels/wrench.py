@@ -131,7 +131,7 @@ def contact_wrenches(
         gamma = jnp.broadcast_to(jnp.asarray(torsion, dtype=dtype), (n_contacts,))
         normal_force = jnp.broadcast_to(unit_n[:, None, :], (n_contacts, 2, 3))
         forces = jnp.concatenate([forces, normal_force], axis=1)  # (n, m + 2, 3)
-    arm = (points - center)[:, None, :]  # (n, 1, 3)
+    arm = (points - center[None, :])[:, None, :]  # (n, 1, 3)
     torques = jnp.cross(jnp.broadcast_to(arm, forces.shape), forces)  # (n, r, 3)
     if _has_torsion(torsion):
         spin = jnp.asarray([1.0, -1.0], dtype=dtype)[None, :, None] * (gamma[:, None, None] * unit_n[:, None, :])
@@ -171,7 +171,7 @@ def torque_scale(vertices: jnp.ndarray, center: jnp.ndarray) -> jnp.ndarray:
     gradient is that of the farthest vertex (finite also when all coincide).
     """
     vertices = jnp.asarray(vertices)
-    d = vertices - jnp.asarray(center, dtype=vertices.dtype)
+    d = vertices - jnp.asarray(center, dtype=vertices.dtype)[None, :]
     sq = jnp.max(jnp.sum(d * d, axis=-1))
     ok = sq > 0
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
