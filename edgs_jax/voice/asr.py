@@ -1,0 +1,308 @@
+"""Offline speech recognition with pocketsphinx's bundled US English model.
+
+With a :class:`Vocabulary` the decoder searches only the command grammar of
+that scene (:mod:`edgs_jax.voice.grammar`); without one it runs pocketsphinx's
+free (n-gram) recogniser. Pipeline of :func:`recognize`:
+
+1. capture: the adaptive energy detector cuts out the utterance
+   (:mod:`edgs_jax.voice.capture`); silence raises ``NoSpeechError``;
+2. front end: Wiener noise suppression (noise power from all the audio),
+   then faint comfort noise so that digital silence never reaches the
+   decoder (its features degenerate on exact zeros);
+3. grammar decode (FSG search, wide beams) with pronunciations for words the
+   bundled dictionary lacks and British (non-rhotic) variants;
+4. confidence: a log-likelihood ratio per frame of the best parse against a
+   free phone loop decoded on the same audio, through a sigmoid; below
+   ``min_confidence`` -> ``RecognitionError`` ("please repeat"). Free
+   recognition (no vocabulary) reports it but is never gated;
+5. fallback: if the grammar finds no complete parse, free recognition.
+
+Optional n-best (``nbest=k``): distinct alternatives from the word lattice
+(costs 2-10x the decode on a small CPU).
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+import os
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from edgs_jax.errors import InputError, RecognitionError
+from edgs_jax.voice import enhance, lexicon
+from edgs_jax.voice.audio import SAMPLE_RATE_HZ, load_asr_audio
+from edgs_jax.voice.capture import Capture, CaptureParams, capture_pcm
+from edgs_jax.voice.grammar import build_jsgf, grammar_words
+from edgs_jax.voice.resolve import Command, resolve_command
+from edgs_jax.voice.vocabulary import Vocabulary
+
+_LOG_BASE = 1.0001  # pocketsphinx's default logbase: scores are log_1.0001 of likelihoods
+_MAX_SEARCHES = 16  # grammar searches kept per decoder (least recently used dropped)
+
+
+@dataclass(frozen=True)
+class AsrConfig:
+    """Recogniser settings (the defaults are the measured best; see experiments/voice_commands.py).
+
+    lw: weight of the grammar's transition probabilities (pocketsphinx ``lw``).
+    beam, wbeam: pocketsphinx path and word beams (wider than its defaults 1e-48 and 7e-29:
+        noisy speech otherwise often ends with no complete parse).
+    comfort_noise_rms: white noise (int16 LSB rms) added before decoding (seeded, deterministic).
+    denoise: Wiener noise suppression of the segment.
+    british_variants: add non-rhotic pronunciation variants of the grammar's words.
+    position_adjectives: the grammar also allows "the left mug" (besides "the mug on the left").
+    priors: grammar weights favouring "the" and colour words (see grammar.py).
+    llr_center, llr_width: confidence = sigmoid((llr - llr_center) / llr_width), llr the
+        best parse's path score minus a free phone loop's, per frame (log_1.0001 units of
+        pocketsphinx's scores, which it normalises by the best senone of each frame): about
+        0 when the grammar explains the audio as well as any phone string, far below for
+        babble or speech outside the grammar.
+    min_confidence: below this ``recognize`` raises RecognitionError (0 disables).
+    free_fallback: decode with the free n-gram recogniser when the grammar finds no parse
+        (gated like a grammar parse).
+    decoder_options: further pocketsphinx options as (name, value) pairs.
+    """
+
+    lw: float = 6.5
+    beam: float = 1e-80
+    wbeam: float = 1e-50
+    comfort_noise_rms: float = 10.0
+    denoise: bool = True
+    british_variants: bool = True
+    position_adjectives: bool = False
+    priors: bool = True
+    llr_center: float = -11.0
+    llr_width: float = 2.0
+    min_confidence: float = 0.5
+    free_fallback: bool = True
+    decoder_options: tuple = ()
+
+    def decoder_kwargs(self) -> dict:
+        return dict(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL", dither=True, bestpath=False,
+                    lw=self.lw, beam=self.beam, wbeam=self.wbeam, **dict(self.decoder_options))
+
+    def confidence(self, llr: float, frames: int) -> float:
+        """Confidence in [0, 1] of a parse whose score is ``llr`` above the phone loop's."""
+        return _sigmoid((llr / max(frames, 1) - self.llr_center) / self.llr_width)
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """One recognition alternative: ``text``, its path ``score`` (log_1.0001, normalised per
+    frame by the best senone; higher is better) and the ``object`` it resolves to (None if
+    none or several)."""
+
+    text: str
+    score: float
+    object: str | None
+
+
+@dataclass(frozen=True)
+class Recognition:
+    """Result of :func:`recognize`.
+
+    text: the recognised command. confidence: in [0, 1]. nbest: the best parse first, then
+    distinct lattice alternatives if asked for. command: the parse of ``text`` (None without
+    vocabulary). capture: the captured segment (None if capture was off). source: "grammar"
+    or "free". timings: seconds per stage ("capture", "frontend", "decode", "nbest",
+    "phone_loop", "total").
+    """
+
+    text: str
+    confidence: float
+    nbest: tuple[Hypothesis, ...]
+    command: Command | None
+    capture: Capture | None
+    source: str
+    timings: dict = field(default_factory=dict)
+
+
+class _Engine:
+    """One pocketsphinx decoder and the grammar searches built on it."""
+
+    def __init__(self, config: AsrConfig):
+        from pocketsphinx import Decoder
+
+        self.config = config
+        self.decoder = Decoder(**config.decoder_kwargs())
+        self._searches: OrderedDict[str, str] = OrderedDict()
+        self._words: set[str] = set()
+        self._counter = 0
+        self._fixed: set[str] = set()
+
+    def _model_file(self, name: str) -> str:
+        from pocketsphinx import get_model_path
+
+        return os.path.join(get_model_path(), "en-us", name)
+
+    def free_search(self) -> str:
+        """pocketsphinx's free n-gram recogniser (its bundled US English language model)."""
+        if "free" not in self._fixed:
+            self.decoder.add_lm_file("free", self._model_file("en-us.lm.bin"))
+            self._fixed.add("free")
+        return "free"
+
+    def phone_search(self) -> str:
+        """A free phone loop (bundled phone n-gram): the reference the confidence is measured against."""
+        if "phones" not in self._fixed:
+            self.decoder.add_allphone_file("phones", self._model_file("en-us-phone.lm.bin"))
+            self._fixed.add("phones")
+        return "phones"
+
+    def add_words(self, words, extra) -> None:
+        """Adds the pronunciations the bundled dictionary lacks (and variants, if configured)."""
+        d = self.decoder
+        entries = []
+        for w in sorted(set(words) - self._words):
+            known = d.lookup_word(w) is not None
+            prons = lexicon.pronunciations(w, d.lookup_word, extra)
+            prons = prons[1:] if known else prons
+            if not self.config.british_variants:
+                prons = [] if known else prons[:1]
+            entries += [(w if not known and k == 0 else f"{w}({k + 10})", p) for k, p in enumerate(prons)]
+            self._words.add(w)
+        for k, (name, pron) in enumerate(entries):
+            d.add_word(name, pron, k == len(entries) - 1)  # rebuild the search once, at the last word
+
+    def search(self, key: str, jsgf: str) -> str:
+        if key in self._searches:
+            self._searches.move_to_end(key)
+            return self._searches[key]
+        self._counter += 1
+        name = f"g{self._counter}"
+        self.decoder.add_jsgf_string(name, jsgf)
+        self._searches[key] = name
+        while len(self._searches) > _MAX_SEARCHES:
+            _, old = self._searches.popitem(last=False)
+            self.decoder.remove_search(old)
+        return name
+
+    def decode(self, search: str, pcm: np.ndarray) -> tuple[str, float, int]:
+        """(text, score log_1.0001, frames) of the best complete parse ("" if none)."""
+        d = self.decoder
+        d.activate_search(search)
+        d.start_utt()
+        d.process_raw(pcm.tobytes(), full_utt=True)
+        d.end_utt()
+        hyp = d.hyp()
+        frames = max(d.n_frames(), 1)
+        if hyp is None or not hyp.hypstr:
+            return "", -math.inf, frames
+        return hyp.hypstr, math.log(max(hyp.score, 1e-300)) / math.log(_LOG_BASE), frames
+
+
+    def alternatives(self, n: int, best: str) -> list[tuple[str, float]]:
+        """Up to ``n`` distinct texts (and scores) other than ``best`` from the last decode's lattice."""
+        seen, out = {best}, []
+        for hyp in itertools.islice(self.decoder.nbest(), 50 * n):
+            if hyp.hypstr and hyp.hypstr not in seen:
+                seen.add(hyp.hypstr)
+                out.append((hyp.hypstr, math.log(max(hyp.score, 1e-300)) / math.log(_LOG_BASE)))
+                if len(out) == n:
+                    break
+        return out
+
+
+DEFAULT_CONFIG = AsrConfig()
+
+
+@functools.lru_cache(maxsize=4)
+def _engine(config: AsrConfig) -> _Engine:
+    return _Engine(config)
+
+
+def _sigmoid(x: float) -> float:
+    return 1.0 / (1.0 + math.exp(-max(min(x, 60.0), -60.0)))
+
+
+def _as_pcm(audio) -> np.ndarray:
+    if isinstance(audio, Capture):
+        return audio.pcm
+    if isinstance(audio, (str, os.PathLike)):
+        return load_asr_audio(audio)
+    pcm = np.asarray(audio)
+    if pcm.ndim != 1 or pcm.dtype != np.int16:
+        raise InputError(f"audio must be a WAV path, a Capture or 16 kHz mono int16 samples (n,); got {pcm.dtype} {pcm.shape}")
+    return pcm
+
+
+def _comfort(pcm: np.ndarray, rms: float) -> np.ndarray:
+    if rms <= 0:
+        return pcm
+    noise = np.random.default_rng(pcm.size).standard_normal(pcm.size) * rms
+    return np.clip(np.round(pcm.astype(np.float64) + noise), -32768, 32767).astype(np.int16)
+
+
+def recognize(
+    audio,
+    vocabulary: Vocabulary | None = None,
+    *,
+    config: AsrConfig = AsrConfig(),
+    capture: bool = True,
+    capture_params: CaptureParams = CaptureParams(),
+    nbest: int = 0,
+) -> Recognition:
+    """Recognises one spoken command.
+
+    audio: a WAV path (any rate/channels), 16 kHz mono int16 samples (n,), or a ``Capture``.
+    vocabulary: the scene's words; None -> free recognition (no grammar).
+    capture: cut the utterance out with the energy detector first (ignored for a ``Capture``).
+    nbest: also return up to this many distinct alternatives from the word lattice.
+    Raises NoSpeechError (silence), RecognitionError (confidence below ``config.min_confidence``).
+    """
+    t0 = time.perf_counter()
+    pcm = _as_pcm(audio)
+    cap = audio if isinstance(audio, Capture) else capture_pcm(pcm, capture_params) if capture else None
+    timings = {"capture": time.perf_counter() - t0}
+    seg = cap.pcm if cap is not None else pcm
+    if config.denoise:
+        seg = enhance.denoise(seg, enhance.noise_psd(pcm))
+    seg = _comfort(seg, config.comfort_noise_rms)
+    timings["frontend"] = time.perf_counter() - t0 - timings["capture"]
+    engine = _engine(config)
+    t1 = time.perf_counter()
+    if vocabulary is None:
+        search, source = engine.free_search(), "free"
+    else:
+        engine.add_words(grammar_words(vocabulary), vocabulary.pronunciations)
+        search = engine.search(vocabulary.key(), build_jsgf(vocabulary, config.position_adjectives, config.priors))
+        source = "grammar"
+    text, score, frames = engine.decode(search, seg)
+    if not text and vocabulary is not None and config.free_fallback:
+        (text, score, frames), source = engine.decode(engine.free_search(), seg), "free"
+    timings["decode"] = time.perf_counter() - t1
+    resolve = (lambda t: resolve_command(t, vocabulary).object) if vocabulary is not None else (lambda t: None)
+    hyps = [Hypothesis(text, score, resolve(text))]
+    if nbest > 0 and text:
+        t2 = time.perf_counter()
+        hyps += [Hypothesis(t, sc, resolve(t)) for t, sc in engine.alternatives(nbest, text)]
+        timings["nbest"] = time.perf_counter() - t2
+    t3 = time.perf_counter()
+    phone_score = engine.decode(engine.phone_search(), seg)[1]
+    timings["phone_loop"] = time.perf_counter() - t3
+    conf = config.confidence(score - phone_score, frames) if text else 0.0
+    command = resolve_command(text, vocabulary) if vocabulary is not None else None
+    return _finish(config, text, conf, tuple(hyps), command, cap, source, timings, t0, gate=vocabulary is not None)
+
+
+def _finish(config, text, conf, nbest, command, cap, source, timings, t0, gate: bool) -> Recognition:
+    timings["total"] = time.perf_counter() - t0
+    result = Recognition(text=text, confidence=conf, nbest=nbest, command=command, capture=cap,
+                         source=source, timings=timings)
+    if gate and conf < config.min_confidence:
+        heard = f"heard {text!r}" if text else "heard nothing the grammar accepts"
+        raise RecognitionError(
+            f"please repeat: {heard} with confidence {conf:.2f} < {config.min_confidence:.2f}",
+            text=text or None, confidence=conf,
+        )
+    return result
+
+
+def transcribe(wav_path, vocabulary: Vocabulary | None = None, *, config: AsrConfig = AsrConfig()) -> str:
+    """Text of the command spoken in ``wav_path`` (see :func:`recognize` for the errors)."""
+    return recognize(wav_path, vocabulary, config=config).text

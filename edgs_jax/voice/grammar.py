@@ -1,0 +1,127 @@
+"""JSGF command grammar built from a scene's :class:`Vocabulary`.
+
+One sentence shape covers the requests of a pick-and-hand task::
+
+    [please] request target [place] [please | thanks | thank you]
+    request = [can you | could you | would you] [please] verb | i want | i need | ...
+    target  = [det] object-phrase [place]
+            object-phrase = [shape] [colour] [material] (name | synonym)
+            | [the] ordinal object-phrase from the (left | right | front | back)
+
+e.g. "could you please hand me the red mug on the left, thank you". The
+request, determiner and polite words are fixed English; object names,
+synonyms, attribute and position words come from the vocabulary, so the
+decoder can only hear objects of the scene. Places are the idiomatic
+phrases of each position word only ("on the left", "in the middle", "at the
+back", "closest to me"), not every preposition with every position.
+"""
+
+from __future__ import annotations
+
+from edgs_jax.voice.vocabulary import ORDINALS, Vocabulary
+
+GRAMMAR_NAME = "edgs"
+ASKS = ("can you", "could you", "would you")
+VERBS = ("give me", "hand me", "pass me", "bring me", "get me", "fetch me", "grab", "pick up", "take")
+WANTS = ("i want", "i need", "i would like", "can i have", "could i have")
+CLOSINGS = ("please", "thanks", "thank you")
+DETERMINERS = ("the", "a", "an", "that", "this")
+# Position word -> the phrases that say it after the object.
+PLACE_FORMS = {
+    "left": ("on the left", "on the left side", "to the left", "on the far left"),
+    "right": ("on the right", "on the right side", "to the right", "on the far right"),
+    "middle": ("in the middle",), "center": ("in the center",), "centre": ("in the centre",),
+    "front": ("at the front", "in front", "in the front"), "back": ("at the back", "in the back"),
+    "closest": ("closest to me",), "nearest": ("nearest to me", "nearest me"),
+    "farthest": ("farthest from me", "farthest away"), "furthest": ("furthest from me", "furthest away"),
+}
+ORDINAL_SIDES = ("left", "right", "front", "back")
+ORDINAL_WEIGHT = 0.05  # prior of the ordinal form against the plain one (keeps ordinals from absorbing noise)
+# Priors (JSGF weights, relative): "the" is the usual determiner; colour is the usual modifier
+# in a referring expression, a shape or material word is said against no word 1 : 4.
+DETERMINER_WEIGHTS = {"the": 1.0, "a": 0.3, "an": 0.3, "that": 0.3, "this": 0.3}
+OTHER_MODIFIER_WEIGHT = 0.25
+
+
+def _alts(phrases) -> str:
+    return " | ".join(sorted(set(phrases)))
+
+
+def _weighted(weights: dict) -> str:
+    """Weighted alternation ``/w1/ a | /w2/ b``; plain if all weights are equal."""
+    if len(set(weights.values())) <= 1:
+        return _alts(weights)
+    return " | ".join(f"/{w:g}/ {p}" for p, w in sorted(weights.items()))
+
+
+def _places(positions) -> list[str]:
+    """Place phrases of the vocabulary's position words (a word without idioms: "at the <word>")."""
+    return [p for w in positions for p in PLACE_FORMS.get(w, (f"at the {w}",))]
+
+
+def fixed_words() -> set[str]:
+    """Words of the grammar's fixed English part (place idioms included)."""
+    phrases = (*ASKS, *VERBS, *WANTS, *CLOSINGS, *DETERMINERS, *ORDINALS, "please", "from the",
+               *(p for forms in PLACE_FORMS.values() for p in forms))
+    return {w for p in phrases for w in p.split()}
+
+
+def grammar_words(vocabulary: Vocabulary) -> set[str]:
+    """Every word the grammar of ``vocabulary`` can output."""
+    return fixed_words() | vocabulary.words() | {w for p in _places(vocabulary.positions) for w in p.split()}
+
+
+def _modifier_slots(v: Vocabulary, name: str) -> list[tuple[str, list[str]]]:
+    """The object's modifier words split into English adjective order: shape/size, colour,
+    material ("the small round red plastic mug"); at most one word per slot."""
+    mods = v.modifiers(name)
+    colors, materials = set(v.colors), set(v.materials)
+    return [("shape", [m for m in mods if m not in colors and m not in materials]),
+            ("color", [m for m in mods if m in colors]),
+            ("material", [m for m in mods if m in materials])]
+
+
+def build_jsgf(vocabulary: Vocabulary, position_adjectives: bool = False, priors: bool = True) -> str:
+    """JSGF V1.0 text of the command grammar (top rule ``<command>``).
+
+    Each object gets its own noun-phrase rule ``<npK> = [shape] [colour]
+    [material] (names)`` over :meth:`Vocabulary.modifiers` of that object, so a
+    bound vocabulary only lets an object's own attributes modify it. An
+    ordinal needs its reference side ("the second mug from the left").
+    ``position_adjectives``: allow "the left mug", "the closest mug". ``priors``: weight
+    "the" over other determiners and colours over other modifiers (``*_WEIGHT(S)``).
+    """
+    v = vocabulary
+    phrases = v.object_phrases()
+    sides = [w for w in ORDINAL_SIDES if w in v.positions]
+    plain, ordinal = 1.0, ORDINAL_WEIGHT
+    adjective = "[<position>] " if position_adjectives else ""
+    target = f"/{plain}/ [<det>] {adjective}<np> [<place>]"
+    if sides:
+        target += f" | /{ordinal}/ [the] <ordinal> <np> from the ({_alts(sides)})"
+    rules = {
+        "request": f"[{_alts(ASKS)}] [please] ({_alts(VERBS)}) | {_alts(WANTS)}",
+        "target": target,
+        "det": _weighted(DETERMINER_WEIGHTS if priors else dict.fromkeys(DETERMINERS, 1.0)),
+        "np": " | ".join(f"<np{k}>" for k in range(len(v.objects))),
+        "ordinal": _alts(ORDINALS),
+        **({"position": _alts(v.positions)} if position_adjectives else {}),
+        "place": _alts(_places(v.positions)),
+        "closing": _alts(CLOSINGS),
+    }
+    for k, name in enumerate(v.objects):
+        names = _alts(p for p, owners in phrases.items() if name in owners)
+        slots = []
+        for kind, words in _modifier_slots(v, name):
+            if words:
+                rules[f"{kind}{k}"] = _alts(words)
+                rare = priors and kind != "color"
+                slots.append(f"(/{OTHER_MODIFIER_WEIGHT:g}/ <{kind}{k}> | /1/ <NULL>)" if rare else f"[<{kind}{k}>]")
+        rules[f"np{k}"] = " ".join([*slots, f"({names})"])
+    lines = [
+        "#JSGF V1.0;",
+        f"grammar {GRAMMAR_NAME};",
+        "public <command> = [please] <request> <target> [<closing>];",
+    ]
+    lines += [f"<{name}> = {body};" for name, body in rules.items()]
+    return "\n".join(lines) + "\n"

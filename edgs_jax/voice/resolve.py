@@ -1,0 +1,93 @@
+"""A small command parser: which object, colour, shape, material and position
+words a recognised command names. Used for the voice metric ("right object
+resolved") and as a first reading of T_orig; the deep parse is RERE's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from edgs_jax.voice.grammar import ASKS, VERBS, WANTS
+from edgs_jax.voice.vocabulary import ORDINALS, Vocabulary, normalize
+
+_LEADS = sorted({*ASKS, *VERBS, *WANTS, "please"}, key=lambda p: -len(p.split()))
+
+
+@dataclass(frozen=True)
+class Command:
+    """What a command names. ``objects``: the object names the noun phrase can mean
+    (one name = resolved; several = a shared synonym such as "cup"; none = no object
+    heard). ``phrase``: the object phrase as heard."""
+
+    text: str
+    objects: tuple[str, ...]
+    phrase: str | None
+    colors: tuple[str, ...]
+    shapes: tuple[str, ...]
+    materials: tuple[str, ...]
+    positions: tuple[str, ...]
+    ordinal: str | None
+
+    @property
+    def object(self) -> str | None:
+        """The one object named, or None when none or several match."""
+        return self.objects[0] if len(self.objects) == 1 else None
+
+
+def _find_phrases(words: list[str], phrases: dict[str, tuple[str, ...]]) -> list[tuple[int, int, str]]:
+    """Non-overlapping (start, end, phrase) matches, longest first, left to right."""
+    by_len = sorted(phrases, key=lambda p: -len(p.split()))
+    taken = [False] * len(words)
+    found = []
+    for phrase in by_len:
+        n = len(phrase.split())
+        for i in range(len(words) - n + 1):
+            if not any(taken[i : i + n]) and " ".join(words[i : i + n]) == phrase:
+                taken[i : i + n] = [True] * n
+                found.append((i, i + n, phrase))
+    return sorted(found)
+
+
+def _request_length(words: list[str]) -> int:
+    """Number of leading words that are the request ("could you please pass me"), so that
+    the verb "can" is not read as the object "can"."""
+    k, moved = 0, True
+    while moved:
+        moved = False
+        for lead in _LEADS:
+            n = len(lead.split())
+            if words[k : k + n] == lead.split():
+                k, moved = k + n, True
+                break
+    return k
+
+
+def resolve_command(text: str, vocabulary: Vocabulary) -> Command:
+    """Parses ``text`` against ``vocabulary``. Object phrases match longest first ("mustard
+    bottle" before "mustard") after the leading request ("can you give me"); the object is
+    the first one heard ("the cup next to the
+    bowl" is the cup); a phrase that is also a colour ("orange") counts as the object only
+    if no other object phrase is heard. Attribute words are those outside that phrase."""
+    words = normalize(text).split()
+    table = vocabulary.object_phrases()
+    skip = _request_length(words)
+    matches = [(a + skip, b + skip, p) for a, b, p in _find_phrases(words[skip:], table)]
+    colorlike = set(vocabulary.colors)
+    nouns = [m for m in matches if m[2] not in colorlike] or matches
+    head = nouns[0] if nouns else None
+    used = set(range(head[0], head[1])) if head else set()
+    rest = [w for k, w in enumerate(words) if k not in used]
+
+    def pick(options):
+        return tuple(dict.fromkeys(w for w in rest if w in set(options)))
+
+    return Command(
+        text=" ".join(words),
+        objects=table[head[2]] if head else (),
+        phrase=head[2] if head else None,
+        colors=pick(vocabulary.colors),
+        shapes=pick(vocabulary.shapes),
+        materials=pick(vocabulary.materials),
+        positions=pick(vocabulary.positions),
+        ordinal=next((w for w in rest if w in ORDINALS), None),
+    )

@@ -1,0 +1,356 @@
+"""Voice: WAV I/O and resampling (scipy as the reference), energy capture against
+synthesised truth, grammar (pocketsphinx's own FSG as the reference), lexicon
+(CMU dictionary as the reference), recognition of espeak-ng commands, the
+confidence gate on babble, and the errors."""
+
+from __future__ import annotations
+
+import shutil
+import struct
+from importlib import resources
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from edgs_jax import objects
+from edgs_jax.errors import AudioDeviceError, InputError, NoSpeechError, RecognitionError, SynthesisError
+from edgs_jax.voice import (
+    DEFAULT_CONFIG,
+    SAMPLE_RATE_HZ,
+    Vocabulary,
+    build_jsgf,
+    capture_microphone,
+    capture_pcm,
+    capture_stream,
+    capture_wav,
+    load_asr_audio,
+    read_wav,
+    recognize,
+    resolve_command,
+    synth,
+    transcribe,
+    write_wav,
+)
+from edgs_jax.voice import audio, enhance, lexicon
+from edgs_jax.voice.grammar import grammar_words
+
+RESAMPLE_TOL = 2e-3  # max abs difference to scipy's polyphase resampler (full scale 1), away from the ends
+CAPTURE_TOL_S = 0.10  # detected onset/offset against the synthesised speech span
+SNR_TOL_DB = 0.05
+needs_espeak = pytest.mark.skipif(not synth.espeak_available(), reason="espeak-ng is not installed")
+
+
+def _demo_wav():
+    return resources.files("edgs_jax") / "data" / "demo_request.wav"
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """A table with look-alikes: a red and a blue mug, a pitcher, a Spam can, tape, a banana."""
+    return [objects.get("mug"), objects.get("mug", "blue"), objects.get("pitcher"), objects.get("spam_can"),
+            objects.get("tape"), objects.get("banana")]
+
+
+@pytest.fixture(scope="module")
+def vocab(scene):
+    return Vocabulary.from_objects(scene)
+
+
+# --- WAV files and resampling -------------------------------------------------------------
+
+
+def _write_raw_wav(path, samples: np.ndarray, rate: int, tag: int = 1, width: int = 2):
+    channels = samples.shape[1]
+    if tag == 3:
+        body = samples.astype(f"<f{width}").tobytes()
+    elif width == 3:
+        ints = np.round(samples * (2**23 - 1)).astype("<i4")
+        body = b"".join(int(v).to_bytes(3, "little", signed=True) for v in ints.reshape(-1))
+    else:
+        body = np.round(samples * (2 ** (8 * width - 1) - 1)).astype(f"<i{width}").tobytes()
+    fmt = struct.pack("<HHIIHH", tag, channels, rate, rate * channels * width, channels * width, 8 * width)
+    path.write_bytes(b"RIFF" + struct.pack("<I", 36 + len(body)) + b"WAVE" + b"fmt " + struct.pack("<I", 16)
+                     + fmt + b"data" + struct.pack("<I", len(body)) + body)
+
+
+@pytest.mark.parametrize("rate", [8000, 22050, 44100, 48000])
+def test_resample_matches_scipy_polyphase(rate):
+    rng = np.random.default_rng(rate)
+    t = np.arange(rate) / rate
+    phases = rng.uniform(0, 2 * np.pi, 3)  # tones inside both filters' pass bands (< 0.9 x 4 kHz)
+    x = sum(a * np.sin(2 * np.pi * f * t + p) for a, f, p in zip((0.4, 0.2, 0.1), (440, 1800, 3300), phases))
+    g = np.gcd(rate, SAMPLE_RATE_HZ)
+    ref = scipy.signal.resample_poly(x, SAMPLE_RATE_HZ // g, rate // g)
+    ours = audio.resample(x, rate, SAMPLE_RATE_HZ)
+    n = min(ref.size, ours.size)
+    assert abs(ref.size - ours.size) <= 1
+    assert np.max(np.abs(ours[200 : n - 200] - ref[200 : n - 200])) < RESAMPLE_TOL
+
+
+def test_stream_resampler_equals_whole_signal():
+    x = np.random.default_rng(0).standard_normal(44100)
+    stream = audio.StreamResampler(44100)
+    parts = [stream.push(x[i : i + 1234]) for i in range(0, x.size, 1234)] + [stream.push(np.zeros(0), final=True)]
+    np.testing.assert_allclose(np.concatenate(parts), audio.resample(x, 44100, SAMPLE_RATE_HZ), atol=1e-12)
+
+
+@pytest.mark.parametrize("tag,width", [(1, 2), (1, 3), (1, 4), (3, 4)])
+def test_read_wav_any_encoding_rate_and_channels(tmp_path, tag, width):
+    rate = 44100
+    t = np.arange(rate // 2) / rate
+    left = 0.5 * np.sin(2 * np.pi * 300 * t)
+    stereo = np.stack([left, 0.5 * left], axis=1)
+    path = tmp_path / "x.wav"
+    _write_raw_wav(path, stereo, rate, tag, width)
+    wav = read_wav(path)
+    assert wav.sample_rate_hz == rate and wav.samples.shape == stereo.shape
+    np.testing.assert_allclose(wav.samples, stereo, atol=2.0 / 2 ** (8 * width - 1) + 1e-7)
+    pcm = load_asr_audio(path)
+    assert pcm.dtype == np.int16 and abs(pcm.size - SAMPLE_RATE_HZ // 2) <= 1
+    ref = scipy.signal.resample_poly(stereo.mean(axis=1), 160, 441) * 32767
+    assert np.max(np.abs(pcm[200:-200] - ref[200 : pcm.size - 200])) < RESAMPLE_TOL * 32767
+
+
+def test_wav_round_trip(tmp_path):
+    pcm = (np.random.default_rng(1).standard_normal(1000) * 1000).astype(np.int16)
+    write_wav(tmp_path / "a.wav", pcm)
+    np.testing.assert_array_equal(load_asr_audio(tmp_path / "a.wav"), pcm)
+
+
+def test_bad_audio_files_give_clear_errors(tmp_path):
+    (tmp_path / "notes.wav").write_text("this is not audio")
+    with pytest.raises(InputError, match="not a WAV file"):
+        read_wav(tmp_path / "notes.wav")
+    with pytest.raises(InputError, match="no such audio file"):
+        read_wav(tmp_path / "missing.wav")
+    _write_raw_wav(tmp_path / "empty.wav", np.zeros((0, 1)), 16000)
+    with pytest.raises(InputError, match="no audio samples"):
+        read_wav(tmp_path / "empty.wav")
+    _write_raw_wav(tmp_path / "slow.wav", np.zeros((4000, 1)), 4000)
+    with pytest.raises(InputError, match="sample rate 4000 Hz is outside"):
+        load_asr_audio(tmp_path / "slow.wav")
+    with pytest.raises(InputError, match="mono int16"):
+        capture_pcm(np.zeros(100, np.float32))
+
+
+# --- synthesis and noise --------------------------------------------------------------------
+
+
+@needs_espeak
+def test_noise_snr_is_measured_over_the_speech():
+    u = synth.utterance("hand me the tape", "en-gb", 170, lead_s=0.8, trail_s=0.8)
+    a, b = synth.speech_span(u.pcm)
+    assert abs(a / SAMPLE_RATE_HZ - u.start_s) <= 0.011 and abs(b / SAMPLE_RATE_HZ - u.stop_s) <= 0.011  # 10 ms frames
+    for kind in synth.NOISE_KINDS:
+        noisy = synth.add_noise(u.pcm, 10.0, kind, np.random.default_rng(0))
+        noise = noisy.astype(float) - u.pcm
+        snr = 10 * np.log10(np.mean(u.pcm[a:b].astype(float) ** 2) / np.mean(noise**2))
+        assert abs(snr - 10.0) < SNR_TOL_DB
+
+
+def test_pink_noise_falls_3_db_per_octave():
+    x = synth.noise(2**16, "pink", np.random.default_rng(0))
+    f, p = scipy.signal.welch(x, nperseg=4096)
+    band = (f > 0.01) & (f < 0.4)
+    slope = np.polyfit(np.log2(f[band]), 10 * np.log10(p[band]), 1)[0]
+    assert -3.5 < slope < -2.5
+
+
+def test_missing_espeak_is_a_clear_error(monkeypatch, tmp_path):
+    monkeypatch.setenv("PATH", str(tmp_path))
+    assert not synth.espeak_available()
+    with pytest.raises(SynthesisError, match="espeak-ng is not installed"):
+        synth.synthesize("give me the mug")
+
+
+# --- capture --------------------------------------------------------------------------------
+
+
+@needs_espeak
+@pytest.mark.parametrize("voice,snr_db,kind", [("en-us", None, "white"), ("en-gb+f4", 20.0, "white"),
+                                               ("en+m3", 10.0, "white"), ("en-us+f3", 15.0, "pink")])
+def test_capture_finds_the_speech_span(voice, snr_db, kind):
+    u = synth.utterance("could you pass me the spam can", voice, 150, lead_s=0.9, trail_s=1.2, snr_db=snr_db,
+                        noise_kind=kind, rng=np.random.default_rng(3))
+    cap = capture_pcm(u.pcm)
+    assert abs(cap.start_s - u.start_s) < CAPTURE_TOL_S and abs(cap.stop_s - u.stop_s) < CAPTURE_TOL_S
+    assert cap.segment_start_s <= cap.start_s and cap.segment_stop_s >= cap.stop_s
+    assert cap.pcm.size == round((cap.segment_stop_s - cap.segment_start_s) * SAMPLE_RATE_HZ)
+    blocks = (u.pcm[i : i + 800] for i in range(0, u.pcm.size, 800))
+    streamed = capture_stream(blocks)
+    assert abs(streamed.start_s - u.start_s) < CAPTURE_TOL_S and abs(streamed.stop_s - u.stop_s) < CAPTURE_TOL_S
+
+
+@needs_espeak
+def test_capture_stops_after_the_hangover_and_returns_the_first_utterance():
+    first = synth.utterance("grab the banana", "en-us", 160, lead_s=0.5, trail_s=1.0)
+    second = synth.utterance("no the mug", "en-us", 160, lead_s=0.0, trail_s=0.5)
+    cap = capture_pcm(np.concatenate([first.pcm, second.pcm]))
+    assert abs(cap.stop_s - first.stop_s) < CAPTURE_TOL_S
+
+
+@pytest.mark.parametrize("kind", ["zeros", "white", "pink"])
+def test_silence_alone_is_no_speech(kind):
+    rng = np.random.default_rng(0)
+    pcm = np.zeros(5 * SAMPLE_RATE_HZ, np.int16) if kind == "zeros" else \
+        np.round(synth.noise(5 * SAMPLE_RATE_HZ, kind, rng) * 300).astype(np.int16)
+    with pytest.raises(NoSpeechError, match="no speech"):
+        capture_pcm(pcm)
+    with pytest.raises(NoSpeechError, match="no speech"):
+        capture_stream(pcm[i : i + 1600] for i in range(0, pcm.size, 1600))
+
+
+def test_silent_wav_raises_no_speech_through_recognize(tmp_path, vocab):
+    write_wav(tmp_path / "quiet.wav", np.zeros(SAMPLE_RATE_HZ, np.int16))
+    with pytest.raises(NoSpeechError):
+        capture_wav(tmp_path / "quiet.wav")
+    with pytest.raises(NoSpeechError):
+        transcribe(tmp_path / "quiet.wav", vocab)
+
+
+def test_microphone_without_a_device_is_a_clear_error():
+    sd = pytest.importorskip("sounddevice", exc_type=ImportError)
+    try:
+        sd.query_devices(kind="input")
+        pytest.skip("this machine has an audio input device")
+    except Exception:
+        pass
+    with pytest.raises(AudioDeviceError, match="audio input device"):
+        capture_microphone(seconds=0.5)
+
+
+# --- vocabulary, lexicon, grammar -----------------------------------------------------------
+
+
+def test_vocabulary_binds_scene_attributes(vocab):
+    assert set(vocab.objects) == {"mug", "pitcher", "spam_can", "tape", "banana"}
+    assert {"red", "blue"} <= set(vocab.attributes["mug"]) and "blue" not in vocab.attributes["banana"]
+    assert "pringles can" in Vocabulary.from_names(["pringles_can"]).object_phrases()
+    assert Vocabulary.from_names(["teddy_bear"]).objects == {"teddy_bear": ()}
+    with pytest.raises(InputError, match="at least one object"):
+        Vocabulary(objects={})
+    with pytest.raises(InputError, match="must be a sequence"):
+        Vocabulary(objects={"mug": "cup"})
+    with pytest.raises(InputError, match="not in the vocabulary"):
+        Vocabulary(objects={"mug": ()}, attributes={"cup": ("red",)})
+
+
+def test_grammar_accepts_commands_and_holds_the_vocabulary(vocab):
+    from pocketsphinx import Decoder
+
+    fsg = Decoder(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL").parse_jsgf(build_jsgf(vocab))
+    for text in ("give me the red mug", "could you please hand me the blue coffee cup on the left thank you",
+                 "pick up the spam", "grab the second mug from the right", "i want the yellow banana please",
+                 "pass me the potted meat can"):
+        assert fsg.accept(text), text
+    for text in ("give me the blue banana", "give me the apple", "the mug", "give me the mug the pitcher"):
+        assert not fsg.accept(text), text
+    words = grammar_words(vocab)
+    for phrase in vocab.object_phrases():
+        assert set(phrase.split()) <= words
+    unbound = Decoder(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL").parse_jsgf(
+        build_jsgf(Vocabulary.from_names(["banana"])))
+    assert unbound.accept("give me the blue banana")
+
+
+def test_every_grammar_word_has_a_pronunciation():
+    from pocketsphinx import Decoder
+
+    d = Decoder(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL")
+    vocab = Vocabulary.from_names(objects.names())
+    for word in sorted(grammar_words(vocab)):
+        assert lexicon.pronunciations(word, d.lookup_word), word
+    assert lexicon.pronunciations("pringles", d.lookup_word)[0] == "P R IH NG G AH L Z"
+    assert lexicon.pronunciations("zzyzx", d.lookup_word, {"zzyzx": ("Z AY Z IH K S",)})[0] == "Z AY Z IH K S"
+
+
+def test_a_word_without_any_pronunciation_is_named(monkeypatch, tmp_path):
+    monkeypatch.setenv("PATH", str(tmp_path))  # no espeak-ng letter-to-sound either
+    with pytest.raises(InputError, match="no pronunciation for the word 'zzyzx'"):
+        lexicon.pronunciations("zzyzx", lambda w: None)
+
+
+def test_british_variants_follow_the_rules():
+    assert lexicon.british_variants("B AA T AH L") == ["B AO T AH L"]  # bottle: LOT vowel
+    assert "P IH CH AH" in lexicon.british_variants("P IH CH ER")  # pitcher: unstressed -er
+    assert "K AA" in lexicon.british_variants("K AA R")  # car: no /r/ after the vowel
+    assert lexicon.british_variants("P ER P AH L") == []  # purple: stressed nurse vowel stays
+    assert lexicon.british_variants("R EH D") == []  # red: /r/ before a vowel stays
+    assert lexicon.british_variants("G L AE S") == ["G L AA S"]  # glass: BATH vowel
+    assert lexicon.british_variants("B AH N AE N AH", "banana") == ["B AH N AA N AH"]
+    assert lexicon.british_variants("B L AE K") == []  # black: TRAP vowel stays
+
+
+@needs_espeak
+def test_espeak_letter_to_sound_agrees_with_the_cmu_dictionary():
+    from pocketsphinx import Decoder
+
+    d = Decoder(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL")
+    for word in ("spam", "mug", "tape", "banana", "pitcher", "block"):
+        assert lexicon.espeak_pronunciation(word) == d.lookup_word(word), word
+
+
+def test_resolve_command():
+    v = Vocabulary.from_names(["soda_can", "orange", "mug", "mustard_bottle"])
+    c = resolve_command("can you give me the red can on the left please", v)
+    assert c.objects == ("soda_can",) and c.colors == ("red",) and c.positions == ("left",)
+    assert resolve_command("the orange mug", v).object == "mug"
+    assert resolve_command("grab the orange", v).object == "orange"
+    assert resolve_command("hand me the mustard bottle", v).object == "mustard_bottle"
+    assert resolve_command("pick up the second cup from the right", v).ordinal == "second"
+    assert resolve_command("give me the blue thing", v).objects == ()
+
+
+# --- recognition ----------------------------------------------------------------------------
+
+
+def test_demo_recording_resolves_without_espeak(vocab):
+    rec = recognize(str(_demo_wav()), vocab)
+    assert rec.command.object == "mug" and "red" in rec.command.colors
+    assert 0.5 <= rec.confidence <= 1.0 and rec.source == "grammar"
+    assert {"capture", "decode", "total"} <= set(rec.timings)
+    assert transcribe(str(_demo_wav()), vocab) == rec.text
+
+
+@needs_espeak
+@pytest.mark.parametrize("voice", ["en-us", "en-gb"])
+def test_spoken_commands_resolve_to_the_right_object(voice, vocab):
+    commands = [("hand me the blue mug", "mug", "blue"), ("could you pass me the pitcher", "pitcher", None),
+                ("grab the spam can on the left", "spam_can", None), ("pick up the tape please", "tape", None),
+                ("i want the banana", "banana", None)]
+    rng = np.random.default_rng(7)
+    for k, (text, obj, color) in enumerate(commands):
+        snr = None if k % 2 == 0 else 20.0
+        u = synth.utterance(text, voice, 140 + 10 * k, snr_db=snr, rng=rng)
+        cmd = recognize(u.pcm, vocab).command
+        assert cmd.object == obj, (text, cmd.text)
+        assert color is None or color in cmd.colors
+
+
+@needs_espeak
+def test_babble_is_rejected_with_please_repeat(vocab):
+    rng = np.random.default_rng(11)
+    pcm, _, _ = synth.pad(synth.babble(2.5, rng=rng), 0.5, 0.5)
+    with pytest.raises(RecognitionError, match="please repeat") as err:
+        recognize(pcm, vocab)
+    assert err.value.confidence < DEFAULT_CONFIG.min_confidence
+
+
+def test_free_recognition_without_vocabulary():
+    rec = recognize(str(_demo_wav()))
+    assert rec.source == "free" and rec.command is None and isinstance(rec.text, str) and rec.text
+
+
+def test_denoise_raises_the_snr():
+    pcm = load_asr_audio(_demo_wav())
+    a, b = synth.speech_span(pcm)
+    noisy = synth.add_noise(pcm, 10.0, "white", np.random.default_rng(0))
+    clean = pcm.astype(float)
+
+    def snr(x):
+        return 10 * np.log10(np.mean(clean[a:b] ** 2) / np.mean((x.astype(float) - clean) ** 2))
+
+    assert snr(enhance.denoise(noisy)) > snr(noisy) + 4.0
+    flat = np.zeros(SAMPLE_RATE_HZ, np.int16)
+    np.testing.assert_array_equal(enhance.denoise(flat), flat)
