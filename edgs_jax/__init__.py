@@ -13,8 +13,9 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 import edgs_kernels as kernels  # noqa: E402
 from edgs_jax import errors  # noqa: E402
-from edgs_jax import robots  # noqa: E402
+from edgs_jax import objects, robots  # noqa: E402
 from edgs_jax._cache import enable_compilation_cache  # noqa: E402
+from edgs_jax.planner import GraspPlan, PlannerConfig, plan_grasp  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -22,6 +23,10 @@ __all__ = [
     "kernels",
     "errors",
     "robots",
+    "objects",
+    "plan_grasp",
+    "PlannerConfig",
+    "GraspPlan",
     "enable_compilation_cache",
     "__version__",
 ]

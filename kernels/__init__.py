@@ -53,6 +53,8 @@ from edgs_kernels.stomp import (
     straight_line,
     trajectory_costs,
 )
+from edgs_kernels.candidates import Candidate, affordance, evaluate_batch, evaluate_candidate
+from edgs_kernels.sampling import flip_pinch, grasp_frame, sample_wrist_poses
 from edgs_kernels.ur5 import UR5_DH, UR5_Q_LOWER, UR5_Q_UPPER, UR5E_DH, URDH, ur5_fk, ur5_fk_frames, ur5_ik, ur5_ik_nearest
 # ``sdf`` is the query function (the issue's ``kernels.sdf(field, points)``); import the
 # module's other names with ``from edgs_kernels.sdf import ...``.
@@ -62,6 +64,13 @@ from edgs_kernels.closing import Closing, PlacedField, close_hand, placed_field
 from edgs_kernels.intersection import Intersection, ThumbCurve, intersection_features, thumb_contact_curve
 
 __all__ = [
+    "Candidate",
+    "affordance",
+    "evaluate_batch",
+    "evaluate_candidate",
+    "flip_pinch",
+    "grasp_frame",
+    "sample_wrist_poses",
     "rotations",
     "KinematicTree",
     "JointType",

@@ -12,11 +12,13 @@ along the camera ray): the knuckle row is laid along the object's main axis
 
 Sampling (paper Eq. for G(m)): ``m ~ N(D, Σ)`` with ``Σ = diag(σ_p² I₃,
 σ_r² I₃) / K_o``. A sample is applied in the nominal hand frame,
-``T = T_D · (exp(δr), δp)``: ``δp`` in metres along the hand's axes, ``δr`` a
-rotation vector in radians about them. ``σ_p`` and ``σ_r`` carry the units;
+``R = R_D exp(δr)`` and the grasp point ``g`` (a point of the hand frame,
+``pivot``) moved by ``R_D δp``: rotations turn the hand about ``g``, not about
+the wrist. ``δp`` in metres along the hand's axes, ``δr`` a rotation vector
+in radians about them. ``σ_p`` and ``σ_r`` carry the units;
 ``K_o`` in (0, 1] is the affordance, so a well-afforded grasp is sampled
 tightly. Half of the samples use the pinch axis flipped (``R_D`` turned by π
-about its x axis, ``y = -V``), since ``V`` has no preferred sign.
+about its x axis through ``g``, ``y = -V``), since ``V`` has no preferred sign.
 """
 
 from __future__ import annotations
@@ -61,17 +63,21 @@ def sample_wrist_poses(
     key: jax.Array,
     p_nominal: jnp.ndarray,
     R_nominal: jnp.ndarray,
+    pivot: jnp.ndarray,
     sigma: jnp.ndarray,
     affordance: jnp.ndarray,
     num_samples: int,
 ) -> jnp.ndarray:
-    """Gaussian wrist poses around D = (p_nominal, R_nominal).
+    """Gaussian wrist poses around D = (p_nominal, R_nominal), perturbed about a grasp point.
 
-    key: PRNG key. p_nominal: (3,) world. R_nominal: (3, 3) world. sigma:
-    (6,) standard deviations at K_o = 1 (3 in metres, 3 in radians).
-    affordance: () K_o in (0, 1]. num_samples: static N (even; the second
-    half uses the flipped pinch axis; sample 0 of each half is D itself).
-    Returns (N, 6) poses [p (3), r (3) rotation vector], world frame.
+    key: PRNG key. p_nominal: (3,) world. R_nominal: (3, 3) world. pivot:
+    (3,) the grasp point in the hand frame (m): rotations and the pinch flip
+    turn the hand about it, so the grasp point stays put (turning about the
+    wrist would swing it by the hand's length). sigma: (6,) standard
+    deviations at K_o = 1 (3 in metres along the nominal hand axes, 3 in
+    radians). affordance: () K_o in (0, 1]. num_samples: static N (even; the
+    second half uses the flipped pinch axis; sample 0 of each half is D
+    itself or its flip). Returns (N, 6) poses [p (3), r (3) rotation vector].
     """
     dtype = p_nominal.dtype
     scale = sigma.astype(dtype) / jnp.sqrt(jnp.clip(affordance, 1e-3, 1.0)).astype(dtype)
@@ -79,10 +85,11 @@ def sample_wrist_poses(
     noise = jax.random.normal(key, (num_samples, 6), dtype=dtype) * scale[None, :]
     noise = noise.at[0].set(0.0).at[half].set(0.0)  # keep the nominal poses
     R_base = jnp.where(jnp.arange(num_samples)[:, None, None] < half, R_nominal, flip_pinch(R_nominal))
+    grasp_point = p_nominal + R_nominal @ pivot.astype(dtype)
 
     def one(delta, R0):
         R = R0 @ rotvec_to_mat(delta[3:])
-        p = p_nominal + R0 @ delta[:3]
+        p = grasp_point + R0 @ delta[:3] - R @ pivot.astype(dtype)
         return jnp.concatenate([p, mat_to_rotvec(R)])
 
     return jax.vmap(one)(noise, R_base)

@@ -1,0 +1,101 @@
+"""The UR5 + hand collision capsules for planning, read from our MJCF (one geometry source).
+
+``ur5_capsules()`` turns the collision geoms of ``models/ur5_inspire.xml``
+into an ``edgs_kernels.ArmCapsules`` chain fixed in the UR5's DH frames,
+which the STOMP and clearance kernels evaluate with the closed-form FK.
+MJCF body k of the arm (1 = shoulder ... 6 = wrist 3) moves rigidly with DH
+frame k, so each geom's end points are expressed once in its DH frame
+(``T_frame_k^-1 T_geom`` at q = 0; constant in q, checked in the tests).
+
+- Capsules and cylinders keep their axis and radius.
+- Boxes (the palm) become the capsule along their longest axis whose
+  radius is the half-diagonal of the other two: it contains the box's
+  cross-section; its caps reach past the box's ends by at most that radius.
+- The hand's geoms are taken at one hand configuration ``h`` (default open,
+  the pre-shape it travels in) and ride on DH frame 6 (the hand's root is
+  the flange frame).
+- The base body's geoms are left out: they cannot move and touch the table;
+  the shoulder's are kept for the cloud but not checked against the table
+  (``check_table``): with the base upright they turn at a constant height.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from edgs_jax import robots
+from edgs_kernels.arm_collision import ArmCapsules
+from edgs_kernels.hand import hand_qpos
+from edgs_kernels.ur5 import ur5_fk_frames
+
+_ARM_BODIES = ("shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")
+
+
+def _geom_axis_and_size(m: mujoco.MjModel, d: mujoco.MjData, g: int):
+    """(centre (3,), unit axis (3,), half length, radius) of a capsule/cylinder/box geom, world frame."""
+    R = d.geom_xmat[g].reshape(3, 3)
+    size = m.geom_size[g]
+    kind = int(m.geom_type[g])
+    if kind in (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_CYLINDER)):
+        return d.geom_xpos[g], R[:, 2], float(size[1]), float(size[0])
+    if kind == int(mujoco.mjtGeom.mjGEOM_BOX):
+        k = int(np.argmax(size))
+        others = np.delete(size, k)
+        return d.geom_xpos[g], R[:, k], float(size[k]), float(np.linalg.norm(others))
+    raise ValueError(f"geom {m.geom(g).name!r} of type {mujoco.mjtGeom(kind).name} has no capsule form")
+
+
+def _arm_frame(m: mujoco.MjModel, body: int) -> int | None:
+    """DH frame index (1..6) of the arm body a body rides on, or None (world, base)."""
+    while body > 0:
+        name = m.body(body).name.removeprefix("robot/")
+        if name in _ARM_BODIES:
+            return _ARM_BODIES.index(name) + 1
+        body = m.body_parentid[body]
+    return None
+
+
+@functools.lru_cache(maxsize=4)
+def _capsules(with_hand: bool, h: tuple[float, ...]) -> ArmCapsules:
+    m = mujoco.MjModel.from_xml_path(str(robots.model_path(robots.UR5_HAND_FILE)))
+    d = mujoco.MjData(m)
+    hand = robots.inspire_hand()
+    with jax.ensure_compile_time_eval():  # callers may be tracing a jitted function
+        d.qpos[6:18] = np.asarray(hand_qpos(hand, jnp.asarray(h, dtype=jnp.float32)), dtype=float)
+        frames = np.asarray(ur5_fk_frames(jnp.zeros(6, jnp.float32)), dtype=float)
+    mujoco.mj_kinematics(m, d)
+    rows = []
+    for g in range(m.ngeom):
+        frame = _arm_frame(m, int(m.geom_bodyid[g]))
+        if frame is None or m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0:
+            continue
+        in_hand = m.body(int(m.geom_bodyid[g])).name not in _ARM_BODIES and frame == 6
+        if in_hand and not with_hand:
+            continue
+        centre, axis, half, radius = _geom_axis_and_size(m, d, g)
+        inv = np.linalg.inv(frames[frame])
+        a = inv[:3, :3] @ (centre - half * axis) + inv[:3, 3]
+        b = inv[:3, :3] @ (centre + half * axis) + inv[:3, 3]
+        rows.append((frame, a, frame, b, radius))
+    fa, pa, fb, pb, rad = zip(*rows)
+    return ArmCapsules(
+        frame_a=np.asarray(fa, np.int32),
+        p_a=np.asarray(pa, np.float64),
+        frame_b=np.asarray(fb, np.int32),
+        p_b=np.asarray(pb, np.float64),
+        radius=np.asarray(rad, np.float64),
+        # The shoulder (DH frame 1) turns about the base's vertical axis: with the base upright on the
+        # table its height never changes, so it is not checked against the table.
+        check_table=np.asarray(fa) != 1,
+    )
+
+
+def ur5_capsules(with_hand: bool = True, h=None) -> ArmCapsules:
+    """Collision capsules of the UR5 (and the hand at ``h`` (6,), default open) in DH frames."""
+    h = tuple(float(x) for x in (np.zeros(6) if h is None else np.asarray(h, dtype=float)))
+    return _capsules(bool(with_hand), h)

@@ -1,0 +1,208 @@
+"""DGCG stages around the kernels: the target cloud and field, the nominal pose D, sampling.
+
+World frame: z up, the support (table) plane is z = 0 (the closing kernel
+measures table penetration against it).
+
+The nominal poses D (paper: the pinch axis of the hand aligned with the
+feature vector V), one per approach mode:
+- orientation ``R = grasp_frame(V, a)``: the knuckle row (hand y) along V,
+  so the fingers wrap across the object's main axis; the palm (hand x) faces
+  along the approach ``a``, the part orthogonal to V of a hint (from above,
+  45 degrees down, or horizontal from the robot's side: ``APPROACHES``);
+  each also rolled by 90 degrees about the approach (the knuckle row across
+  V), for objects too thick across V to fit between the palm and the thumb.
+  The palm never comes through the table.
+- position: the grasp centre (C* lifted, at the mid-height of the closed
+  shape under it) sits at the hand's grasp point ``g = (palm_x + r, 0,
+  GRASP_Z)`` in the hand frame, ``r`` the depth of the object's seen face in
+  front of the centre along the approach (capped by the hand's opening), so
+  the palm starts just touching the near face.
+The planner evaluates the workspace/object intersection around every mode
+and keeps the best as D.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+
+from edgs_jax.errors import InputError
+from edgs_jax.features import ObjectFeatures
+from edgs_jax.objects.sdf import cloud_sdf_field
+from edgs_jax.tabletop_field import interior_nodes, tabletop_field
+from edgs_jax.perception.camera import backproject, check_intrinsics, check_pose, project
+from edgs_jax.perception.cloud import check_mask, organised_normals
+from edgs_kernels.sampling import grasp_frame
+from edgs_kernels.sdf import SDFField
+
+MIN_TARGET_POINTS = 30  # fewest target points the planner accepts
+MAX_TARGET_POINTS = 4000  # the field is built from at most this many (voxel-thinned) points
+BELOW_TABLE_TOLERANCE = 0.02  # m; a target reaching further below z = 0 is in another frame
+# Approach hints (downward share, horizontal share away from the robot): from above (tilted
+# away from the robot), 45 degrees down, and horizontal from the robot's side.
+APPROACHES = ((1.0, 0.3), (1.0, 1.0), (0.0, 1.0))
+CENTER_RADIUS = 0.01  # m, column of the solid under C* whose median height is the grasp centre's
+GRASP_Z = 0.15  # m, height of the grasp point above the wrist along the fingers
+MAX_HALF_WIDTH = 0.04  # m, the widest half width the open hand encloses (palm to open thumb ~80 mm)
+
+
+@dataclass(frozen=True, eq=False)
+class Target:
+    """The grasp target as the planner sees it.
+
+    points, normals: (n, 3) world (outward normals). field: SDFField in world
+    coordinates (fixed node count). center: (3,) estimated centre of mass.
+    torque_scale: largest distance (m) from the centre to a point.
+    mask: (H, W) bool, depth: (H, W) (for the features). solid: (m, 3) the
+    closed shape's interior nodes (its PCA gives the feature vector's slope:
+    the seen surface alone tilts the axis of a box seen on two faces).
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    field: SDFField
+    center: np.ndarray
+    torque_scale: float
+    mask: np.ndarray
+    depth: np.ndarray
+    solid: np.ndarray
+
+
+def _thin(points: np.ndarray, normals: np.ndarray, voxel: float = 0.003):
+    """At most MAX_TARGET_POINTS points, one per ``voxel`` cell (deterministic)."""
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    first = np.sort(first)
+    if len(first) > MAX_TARGET_POINTS:
+        first = first[np.linspace(0, len(first) - 1, MAX_TARGET_POINTS).astype(int)]
+    return points[first], normals[first]
+
+
+def _mask_from_cloud(points, K, T_world_camera, shape):
+    """(mask, depth) of a cloud projected into the camera (each point fills its pixel and neighbours)."""
+    uv, z = project(K, T_world_camera, points)
+    h, w = shape
+    u, v = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+    ok = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    mask = np.zeros(shape, bool)
+    depth = np.zeros(shape, np.float32)
+    order = np.argsort(-z[ok])  # nearer points written last
+    for du in (-1, 0, 1):
+        for dv in (-1, 0, 1):
+            uu, vv = np.clip(u[ok] + du, 0, w - 1), np.clip(v[ok] + dv, 0, h - 1)
+            mask[vv[order], uu[order]] = True
+            depth[vv[order], uu[order]] = z[ok][order]
+    return mask, depth
+
+
+def prepare_target(depth, K, T_world_camera, mask=None, cloud=None, field_nodes: int = 40,
+                   completion: str = "table") -> Target:
+    """The target's cloud, normals, closed field and centre from a depth image and a mask, or a cloud.
+
+    depth: (H, W) metres along camera z, 0 = no return. K: (3, 3).
+    T_world_camera: (4, 4) OpenCV axes, world z = 0 the table. mask: (H, W)
+    bool; or cloud: (points (n, 3), normals (n, 3)) world, outward normals.
+    field_nodes: the field's fixed node count per axis (one compile for all objects).
+    completion: how the unseen back is closed: "table" (the seen surface
+    extruded down to the table, ``edgs_jax.tabletop_field``) or "mirror"
+    (``edgs_jax.objects.cloud_sdf_field``, for objects not on a table).
+    """
+    if completion not in ("table", "mirror"):
+        raise InputError(f"completion must be 'table' or 'mirror', got {completion!r}")
+    K = check_intrinsics(K)
+    T_world_camera = check_pose(T_world_camera)
+    depth = np.asarray(depth)
+    if depth.ndim != 2:
+        raise InputError(f"depth must be (H, W), got shape {depth.shape}")
+    if not np.issubdtype(depth.dtype, np.floating):
+        raise InputError(f"depth must be float metres, got dtype {depth.dtype}")
+    if cloud is None:
+        if mask is None:
+            raise InputError("plan_grasp needs a target mask or a cloud")
+        mask = check_mask(mask, depth.shape, "target mask")
+        under = depth[mask]
+        bad = ~np.isfinite(under)
+        if bad.any():
+            raise InputError(f"depth holds {int(bad.sum())} NaN/inf pixels under the target mask; use 0 for no return")
+        world = backproject(np.where(np.isfinite(depth), depth, 0.0), K, T_world_camera)
+        normals = organised_normals(world, T_world_camera[:3, 3])
+        keep = mask & (depth > 0) & np.isfinite(normals[..., 0])
+        if keep.sum() < MIN_TARGET_POINTS:
+            raise InputError(
+                f"only {int(keep.sum())} of {int(mask.sum())} target-mask pixels have depth (zero depth under the "
+                f"mask?); at least {MIN_TARGET_POINTS} are needed"
+            )
+        points, normals = world[keep], normals[keep]
+    else:
+        points, normals = (np.asarray(a, dtype=float) for a in cloud)
+        if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
+            raise InputError(f"cloud must be (points (n, 3), normals (n, 3)); got {points.shape}, {normals.shape}")
+        if not (np.isfinite(points).all() and np.isfinite(normals).all()):
+            raise InputError("the target cloud holds NaN or inf")
+        if len(points) < MIN_TARGET_POINTS:
+            raise InputError(f"the target cloud has {len(points)} points; at least {MIN_TARGET_POINTS} are needed")
+        mask, depth = _mask_from_cloud(points, K, T_world_camera, depth.shape)
+    if points[:, 2].min() < -BELOW_TABLE_TOLERANCE:
+        raise InputError(
+            f"the target reaches z = {points[:, 2].min():.3f} m, below the table plane z = 0; "
+            "express T_world_camera in a world frame whose z = 0 is the support surface"
+        )
+    points, normals = _thin(points, normals)
+    if completion == "table":
+        field = tabletop_field(points, field_nodes)
+    else:
+        field = cloud_sdf_field(points, normals, shape=field_nodes)
+    solid = interior_nodes(field)
+    if len(solid) < MIN_TARGET_POINTS:
+        raise InputError("the target's closed surface holds no interior above the table; check the mask and depth")
+    center = solid.mean(axis=0)
+    scale = float(np.max(np.linalg.norm(points - center, axis=1)))
+    return Target(points, normals, field, center, scale, mask, depth, solid)
+
+
+def grasp_center(features: ObjectFeatures, target: Target) -> np.ndarray:
+    """(3,) where the hand aims: C* lifted (x, y), at the mid-height of the solid under it.
+
+    C* lies on the skeleton, so a ring (tape) is grasped at its wall rather
+    than at its empty centre; the height is the median of the closed shape's
+    interior nodes within ``CENTER_RADIUS`` of C* horizontally.
+    """
+    c = np.asarray(features.center, dtype=float).copy()
+    near = np.linalg.norm(target.solid[:, :2] - c[:2], axis=1) < CENTER_RADIUS
+    column = target.solid[near] if near.any() else target.solid
+    c[2] = float(np.median(column[:, 2]))
+    return c
+
+
+def _roll(R: np.ndarray) -> np.ndarray:
+    """R turned by +90 degrees about its x axis (the knuckle row across V instead of along it)."""
+    return np.stack([R[:, 0], R[:, 2], -R[:, 1]], axis=1)
+
+
+def nominal_modes(features: ObjectFeatures, target: Target, base_position: np.ndarray, palm_x: float):
+    """Candidate nominal poses D: [(p (3,), R (3, 3), g (3,))] for the approaches in ``APPROACHES``.
+
+    Each approach hint (straight down tilted away from the robot, 45 degrees
+    down, horizontal from the robot's side) gives ``R = grasp_frame(V, a)``
+    (knuckle row along V) and its roll by 90 degrees (knuckle row across V).
+    The grasp point ``g = (palm_x + r, 0, GRASP_Z)`` in the hand frame meets
+    the grasp centre, ``r`` the depth of the object's seen face in front of
+    it along the palm normal (capped by the hand's opening).
+    """
+    v = np.asarray(features.feature_axis, dtype=float)
+    c = grasp_center(features, target)
+    outward = c[:2] - np.asarray(base_position, dtype=float)[:2]
+    outward = outward / max(np.linalg.norm(outward), 1e-9)
+    side = np.array([outward[0], outward[1], 0.0])
+    modes = []
+    for down, across in APPROACHES:
+        hint = np.array([0.0, 0.0, -down]) + across * side
+        hint /= np.linalg.norm(hint)
+        R0 = np.asarray(grasp_frame(jnp.asarray(v), jnp.asarray(hint), jnp.asarray(side)))
+        for R in (R0, _roll(R0)):
+            near = (c - target.points) @ R[:, 0]
+            g = np.array([palm_x + float(np.clip(near.max(), 0.0, MAX_HALF_WIDTH)), 0.0, GRASP_Z])
+            modes.append((c - R @ g, R, g))
+    return modes

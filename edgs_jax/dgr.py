@@ -1,0 +1,181 @@
+"""DGR stages around the kernels: ranking, reachability, motion planning, A_best.
+
+- Ranking: feasible force-closure candidates by epsilon (descending).
+- Reachability: a candidate counts only if the UR5 reaches both its pre-grasp
+  (the wrist backed off ``pregrasp_distance`` along minus the palm normal) and
+  its grasp pose (closed-form IK, joint limits). The filter runs on every
+  ranked candidate before the top 3 are taken, so the top 3 are reachable.
+- Motion: STOMP from the current joints to each top-3 pre-grasp (the arm and
+  hand against the table and the scene cloud without the target), then a
+  straight joint-space approach to the grasp configuration.
+- ``A_best = argmin sqrt(sum_k |dq_k|^2)`` over the collision-free top 3
+  (the paper's motion cost); if none is collision-free, the one with the
+  largest clearance.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import cv2
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from edgs_jax.perception.camera import backproject
+from edgs_jax.arm_model import ur5_capsules
+from edgs_kernels.arm_collision import capsules_world, table_clearance
+from edgs_kernels.rotations import pose_to_mat, rotvec_to_mat, rotvec_to_quat
+from edgs_kernels.stomp import StompConfig, StompScene, motion_cost, stomp_plan_goals
+from edgs_kernels.ur5 import ur5_fk, ur5_fk_frames, ur5_ik
+
+OBSTACLE_POINTS = 256  # fixed size of the scene cloud STOMP sees (one compile)
+OBSTACLE_MIN_HEIGHT = 0.01  # m above the table: lower points belong to the table plane
+OBSTACLE_VOXEL = 0.02  # m, thinning of the scene cloud
+TARGET_MARGIN_PX = 6  # pixels around the target mask also left out of the obstacles
+HOME_FLANGE = (0.0, 0.0, 0.45)  # m above the table centre, fingers down: the default start
+APPROACH_STEPS = 10  # waypoints of the final approach from pre-grasp to grasp
+ARM_TABLE_MARGIN = 0.01  # m an IK branch's arm links must keep above the table
+
+
+def world_to_base(T_world_base, T_world_x: jnp.ndarray) -> jnp.ndarray:
+    """T_base_x (..., 4, 4) from world poses (..., 4, 4); T_world_base (4, 4) rigid (may be traced)."""
+    T_world_base = jnp.asarray(T_world_base, T_world_x.dtype)
+    R_t = T_world_base[:3, :3].T
+    top = jnp.concatenate([R_t, -(R_t @ T_world_base[:3, 3])[:, None]], axis=1)
+    T_base_world = jnp.concatenate([top, jnp.asarray([[0.0, 0.0, 0.0, 1.0]], T_world_x.dtype)], axis=0)
+    return jnp.einsum("ij,...jk->...ik", T_base_world, T_world_x)
+
+
+def action_pose(action: jnp.ndarray) -> jnp.ndarray:
+    """World pose (4, 4) of the hand root from a 12-D action."""
+    return pose_to_mat(action[:3], rotvec_to_quat(action[3:6]))
+
+
+def home_configuration(T_world_base: np.ndarray) -> np.ndarray:
+    """(6,) joints with the flange above the table centre, fingers down, elbow up."""
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    T[:3, 3] = HOME_FLANGE
+    T_base = np.asarray(world_to_base(T_world_base, jnp.asarray(T)))
+    sols, valid = (np.asarray(a) for a in ur5_ik(jnp.asarray(T_base)))
+    if not valid.any():
+        raise RuntimeError("the home pose is out of the UR5's reach from this base pose")
+    elbow_z = [np.asarray(ur5_fk_frames(jnp.asarray(q)))[3, 2, 3] if ok else -np.inf for q, ok in zip(sols, valid)]
+    return sols[int(np.argmax(elbow_z))]
+
+
+def scene_obstacles(depth, K, T_world_camera, target_mask) -> tuple[np.ndarray, np.ndarray]:
+    """(points (P, 3), valid (P,)) of the scene above the table without the target, P = OBSTACLE_POINTS."""
+    world = backproject(np.where(np.isfinite(depth), depth, 0.0), K, T_world_camera)
+    grown = _dilate(np.asarray(target_mask, bool), TARGET_MARGIN_PX)
+    keep = np.isfinite(world[..., 0]) & (world[..., 2] > OBSTACLE_MIN_HEIGHT) & ~grown
+    pts = world[keep]
+    if len(pts):
+        _, first = np.unique(np.floor(pts / OBSTACLE_VOXEL).astype(np.int64), axis=0, return_index=True)
+        pts = pts[np.sort(first)]
+    if len(pts) > OBSTACLE_POINTS:
+        pts = pts[np.linspace(0, len(pts) - 1, OBSTACLE_POINTS).astype(int)]
+    out = np.zeros((OBSTACLE_POINTS, 3))
+    out[: len(pts)] = pts
+    return out, np.arange(OBSTACLE_POINTS) < len(pts)
+
+
+def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    return cv2.dilate(mask.astype(np.uint8), kernel).astype(bool)
+
+
+def pregrasp_actions(actions: jnp.ndarray, distance: float) -> jnp.ndarray:
+    """Actions (N, 12) with the wrist backed off ``distance`` m along minus the palm normal."""
+    R = jax.vmap(rotvec_to_mat)(actions[:, 3:6])  # (N, 3, 3)
+    return actions.at[:, :3].add(-distance * R[:, :, 0])
+
+
+def _arm_table_clearance(q: jnp.ndarray, T_world_base) -> jnp.ndarray:
+    """() m: the lowest arm link capsule's clearance above the table (the hand is checked by the closing)."""
+    capsules = ur5_capsules(with_hand=False)
+    a, b = capsules_world(q, jnp.asarray(T_world_base, q.dtype), capsules)
+    clearance = table_clearance(a, b, jnp.asarray(capsules.radius, q.dtype))
+    return jnp.min(jnp.where(jnp.asarray(capsules.check_table), clearance, jnp.inf))
+
+
+def ik_clear(T_base_flange: jnp.ndarray, q_ref: jnp.ndarray, T_world_base) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """The IK branch nearest q_ref (6,) whose arm stays above the table: (q (6,), ok ()).
+
+    Branches that put a link below ``ARM_TABLE_MARGIN`` are dropped (an
+    elbow-down solution is often the nearest in joint space); ok is False,
+    and q = q_ref, when no branch is valid and clear.
+    """
+    q_ref = jnp.asarray(q_ref, T_base_flange.dtype)
+    sols, valid = ur5_ik(T_base_flange, q_ref)
+    clear = jax.vmap(lambda q: _arm_table_clearance(q, T_world_base))(sols) >= ARM_TABLE_MARGIN
+    good = valid & clear
+    dist = jnp.where(good, jnp.sum((sols - q_ref[None]) ** 2, axis=-1), jnp.inf)
+    best = jnp.argmin(dist)
+    ok = jnp.any(good)
+    return jnp.where(ok, sols[best], q_ref), ok
+
+
+def reachable(actions: jnp.ndarray, T_world_base, distance: float) -> jnp.ndarray:
+    """(N,) bool: the UR5 reaches the pre-grasp and the grasp pose with its arm above the table."""
+    poses = world_to_base(T_world_base, jax.vmap(action_pose)(actions))
+    pre = world_to_base(T_world_base, jax.vmap(action_pose)(pregrasp_actions(actions, distance)))
+    zero = jnp.zeros(6, actions.dtype)
+    q_pre, ok_pre = jax.vmap(lambda T: ik_clear(T, zero, T_world_base))(pre)
+    _, ok_grasp = jax.vmap(lambda T, q: ik_clear(T, q, T_world_base))(poses, q_pre)
+    return ok_pre & ok_grasp
+
+
+class Motions(NamedTuple):
+    """Motion plans of G candidates.
+
+    trajectory: (G, T, 6) joints from q_current through the pre-grasp to the
+    grasp. approach_index: () int, the first waypoint of the straight
+    approach. ik_ok: (G,) bool. collision_free: (G,) bool (STOMP part).
+    min_clearance: (G,) m. motion_cost: (G,) rad, sqrt(sum |dq|^2).
+    """
+
+    trajectory: jax.Array
+    approach_index: int
+    ik_ok: jax.Array
+    collision_free: jax.Array
+    min_clearance: jax.Array
+    motion_cost: jax.Array
+
+
+def plan_motions(actions, q_current, T_world_base, obstacles, obstacles_valid, key, distance: float,
+                 stomp: StompConfig = StompConfig()) -> Motions:
+    """IK + STOMP + approach for actions (G, 12) from q_current (6,); jit with ``stomp`` static."""
+    dtype = actions.dtype
+    q_current = jnp.asarray(q_current, dtype)
+    T_pre = world_to_base(T_world_base, jax.vmap(action_pose)(pregrasp_actions(actions, distance)))
+    T_grasp = world_to_base(T_world_base, jax.vmap(action_pose)(actions))
+    q_pre, ok_pre = jax.vmap(lambda T: ik_clear(T, q_current, T_world_base))(T_pre)
+    q_grasp, ok_grasp = jax.vmap(lambda T, q: ik_clear(T, q, T_world_base))(T_grasp, q_pre)
+    scene = StompScene(jnp.asarray(T_world_base, dtype), jnp.asarray(obstacles, dtype), jnp.asarray(obstacles_valid))
+    capsules = ur5_capsules(with_hand=True)
+    plans = stomp_plan_goals(q_current, q_pre, key, scene, capsules, stomp, sequential=True)
+    s = jnp.linspace(0.0, 1.0, APPROACH_STEPS + 1, dtype=dtype)[1:]
+    approach = q_pre[:, None, :] + s[None, :, None] * (q_grasp - q_pre)[:, None, :]  # (G, A, 6)
+    traj = jnp.concatenate([plans.trajectory, approach], axis=1)
+    cost = jax.vmap(motion_cost)(traj)
+    return Motions(traj, stomp.num_timesteps, ok_pre & ok_grasp, plans.collision_free,
+                   plans.costs.min_clearance, cost)
+
+
+def choose_best(motions: Motions) -> int:
+    """Index of A_best among the planned candidates (module docstring)."""
+    ok = np.asarray(motions.ik_ok)
+    free = ok & np.asarray(motions.collision_free)
+    cost = np.asarray(motions.motion_cost)
+    if free.any():
+        return int(np.argmin(np.where(free, cost, np.inf)))
+    clearance = np.where(ok, np.asarray(motions.min_clearance), -np.inf)
+    return int(np.argmax(clearance))
+
+
+def flange_check(q: np.ndarray, T_world_base: np.ndarray, action: np.ndarray) -> float:
+    """Position error (m) of FK(q) against the action's wrist pose (a round-trip check)."""
+    T = np.asarray(T_world_base) @ np.asarray(ur5_fk(jnp.asarray(q)))
+    return float(np.linalg.norm(T[:3, 3] - np.asarray(action[:3])))

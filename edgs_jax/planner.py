@@ -1,0 +1,372 @@
+"""The EDGS grasp policy in one call: ``plan_grasp`` (DGCG + DGR).
+
+The stages, as in the paper and ``design.md``; each is one call and timed:
+
+    target     = prepare_target(depth, K, T, mask | cloud)      # cloud, normals, closed SDF, centre
+    features   = extract_features(mask, depth, K, T)            # skeleton, C*, PCA -> V
+    nominal    = nominal_pose(features, target)                 # pinch axis D aligned with V
+    affordance = K_o of D (close the fingers at D, score)       # covariance ~ I / K_o
+    candidates = sample N poses ~ N(D, Σ/K_o), close, score     # 12-D actions, epsilon, force closure
+    ranked     = feasible force closure, by epsilon, reachable  # (optionally verified in simulation)
+    motions    = IK + STOMP for the top 3                       # motion cost sqrt(sum |dq|^2)
+    best       = argmin motion cost                             # A_best
+
+Shapes are static for a given ``PlannerConfig``: one compile serves every
+object and request (the field has a fixed node count, the obstacle cloud a
+fixed size). The persistent compilation cache keeps the compiled programs
+across processes.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from edgs_jax import robots
+from edgs_jax.dgcg import Target, nominal_modes, prepare_target
+from edgs_jax.dgr import (
+    Motions,
+    choose_best,
+    home_configuration,
+    plan_motions,
+    reachable,
+    scene_obstacles,
+)
+from edgs_jax.errors import InputError, NoGraspError, UnreachableError
+from edgs_jax.features import ObjectFeatures, extract_features
+from edgs_jax.objects.materials import MATERIALS
+from edgs_jax.scene import UR5_BASE_POSE
+from edgs_kernels.candidates import affordance, evaluate_batch
+from edgs_kernels.closing import placed_field
+from edgs_kernels.hand_points import hand_points
+from edgs_kernels.rotations import mat_to_rotvec, quat_to_mat, rotvec_to_mat
+from edgs_kernels.sampling import flip_pinch, sample_wrist_poses
+from edgs_kernels.stomp import StompConfig
+
+DEFAULT_MU = 0.5  # friction when neither mu nor a material is given (plastic)
+
+
+def default_base_pose() -> np.ndarray:
+    """T_world_base (4, 4) of the UR5 in the default table scene."""
+    pos, quat = UR5_BASE_POSE
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(quat_to_mat(jnp.asarray(quat, dtype=float)))
+    T[:3, 3] = pos
+    return T
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Settings of ``plan_grasp`` (hashable; the sizes are static under jit).
+
+    num_candidates: N wrist poses sampled around D (even). sigma: base
+    standard deviations of the sampling at K_o = 1, 3 in metres then 3 in
+    radians, about the nominal hand axes. thumb_spread: the thumb's pre-shape
+    rotation (h[5]) is sampled uniformly this far either side of D's. num_edges, torsion (m):
+    friction cone edges and the soft-finger coefficient. min_active: fingers
+    a candidate must touch with. max_penetration: m, into the object or the
+    table. closing_steps, closing_refine: the closing kernel's grid and
+    bisection steps. field_nodes: the target field's nodes per axis.
+    pregrasp_distance: m the wrist backs off along the approach before the
+    final straight move. top_k: candidates given to motion planning.
+    verify_top: how many ranked candidates a ``verifier`` checks (if given).
+    """
+
+    num_candidates: int = 2048
+    sigma: tuple[float, ...] = (0.01, 0.01, 0.015, 0.3, 0.12, 0.12)
+    thumb_spread: float = 0.2
+    num_edges: int = 8
+    torsion: float = 0.02
+    min_active: int = 2
+    max_penetration: float = 0.003
+    closing_steps: int = 24
+    closing_refine: int = 5
+    field_nodes: int = 40
+    pregrasp_distance: float = 0.08
+    top_k: int = 3
+    verify_top: int = 16
+    stomp: StompConfig = StompConfig()
+
+
+@dataclass(eq=False)
+class GraspPlan:
+    """The result of ``plan_grasp``.
+
+    action: (12,) A_best = [wrist position (3) m, rotation vector (3), h (6)],
+    world. candidates: (N, 12) every sampled action. epsilon: (N,) signed.
+    force_closure: (N,) bool (feasible force closure). feasible: (N,) bool.
+    top3: (k, 12) the actions given to motion planning, best epsilon first;
+    top3_index: (k,) their rows in ``candidates``; best: index into top3.
+    trajectory: (T, 6) UR5 joints of A_best, q_current -> pre-grasp -> grasp;
+    approach_index: first waypoint of the straight approach. motion_cost:
+    (k,) rad. q_current: (6,). affordance: K_o. nominal: (6,) pose D.
+    contacts: (k, 5, 3) world, contact_active (k, 5) of the top 3.
+    features, target: the DGCG inputs. timings: stage -> seconds.
+    """
+
+    action: np.ndarray
+    candidates: np.ndarray
+    epsilon: np.ndarray
+    force_closure: np.ndarray
+    feasible: np.ndarray
+    top3: np.ndarray
+    top3_index: np.ndarray
+    best: int
+    trajectory: np.ndarray
+    approach_index: int
+    motion_cost: np.ndarray
+    collision_free: np.ndarray
+    q_current: np.ndarray
+    affordance: float
+    nominal: np.ndarray
+    contacts: np.ndarray
+    contact_active: np.ndarray
+    mu: float
+    features: ObjectFeatures
+    target: Target
+    verified: np.ndarray | None = None
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def best_epsilon(self) -> float:
+        """Epsilon of the chosen action."""
+        return float(self.epsilon[self.top3_index[self.best]])
+
+
+@functools.lru_cache(maxsize=8)
+def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int):
+    """jit(field, poses (N, 6), h_pre (N, 6), mu, center, L, max_penetration, torsion) -> Candidate batch."""
+    hand = robots.inspire_hand()
+    points = hand_points(hand)
+
+    def run(field, poses, h_pre, mu, center, scale, max_penetration, torsion):
+        return evaluate_batch(hand, points, placed_field(field), poses, h_pre, mu, center, scale,
+                              max_penetration, torsion, num_edges, min_active, steps, refine)
+
+    return jax.jit(run)
+
+
+@functools.lru_cache(maxsize=4)
+def _sample_fn(num_samples: int):
+    def run(key, p, R, pivot, sigma, k_o, lo, hi):
+        k_pose, k_thumb = jax.random.split(key)
+        poses = sample_wrist_poses(k_pose, p, R, pivot, sigma, k_o, num_samples)
+        thumb = jax.random.uniform(k_thumb, (num_samples,), poses.dtype, lo, hi)
+        h_pre = jnp.zeros((num_samples, 6), poses.dtype).at[:, 5].set(thumb)
+        return poses, h_pre
+
+    return jax.jit(run)
+
+
+@functools.lru_cache(maxsize=4)
+def _motions_fn(distance: float, stomp: StompConfig):
+    return jax.jit(functools.partial(plan_motions, distance=distance, stomp=stomp))
+
+
+_reachable = jax.jit(reachable, static_argnums=2)
+
+
+def _palm_x() -> float:
+    hand = robots.inspire_hand()
+    return float(np.asarray(hand.site_pos)[hand.site_names.index("palm"), 0])
+
+
+# The nominal-pose search (paper: the workspace/object intersection at D): around every mode,
+# offsets of the grasp point along the approach (hand x) and the fingers (hand z), both pinch
+# directions, three thumb rotations.
+_GRID_X = (-0.02, 0.0, 0.02)
+_GRID_Z = (-0.04, -0.02, 0.0, 0.02, 0.04)
+_GRID_THUMB = (0.35, 0.7, 1.0)
+
+
+def _nominal_grid(modes):
+    """(poses (G, 6), h_pre (G, 6), pivots (G, 3)) of the nominal-pose search; flips turn about the pivot.
+
+    A row's pivot is its grasp point in the hand frame: the point that sits
+    at the grasp centre when the row's offset is undone.
+    """
+    poses, pre, pivots = [], [], []
+    for p, R, g in modes:
+        grasp_point = p + R @ g
+        for R_k in (R, np.asarray(flip_pinch(jnp.asarray(R)))):
+            r_k = np.asarray(mat_to_rotvec(jnp.asarray(R_k)))
+            for dx in _GRID_X:
+                for dz in _GRID_Z:
+                    offset = np.array([dx, 0.0, dz])
+                    for thumb in _GRID_THUMB:
+                        poses.append(np.concatenate([grasp_point + R_k @ (offset - g), r_k]))
+                        pre.append(np.array([0.0, 0.0, 0.0, 0.0, 0.0, thumb]))
+                        pivots.append(g - offset)
+    return np.stack(poses), np.stack(pre), np.stack(pivots)
+
+
+def _thumb_range(best: float, config) -> tuple[float, float]:
+    """The sampled thumb rotations: ``config.thumb_spread`` either side of the search's best, in [0, 1]."""
+    return max(best - config.thumb_spread, 0.0), min(best + config.thumb_spread, 1.0)
+
+
+def _grid_score(c) -> np.ndarray:
+    """Order of the search: force closure by epsilon, then feasible by epsilon, then touching fingers."""
+    eps = np.asarray(c.epsilon, dtype=float)
+    fc, feas = np.asarray(c.force_closure), np.asarray(c.feasible)
+    return np.where(fc, 10.0 + eps, np.where(feas, eps, -10.0 + np.asarray(c.num_active) / 5.0))
+
+
+def _resolve_mu(mu, material) -> float:
+    if mu is not None:
+        mu = float(mu)
+        if not 0.0 <= mu < 5.0:
+            raise InputError(f"mu must lie in [0, 5), got {mu}")
+        return mu
+    if material is None:
+        return DEFAULT_MU
+    if material not in MATERIALS:
+        raise InputError(f"unknown material {material!r}; known: {sorted(MATERIALS)}")
+    return float(MATERIALS[material].mu)
+
+
+class _Clock:
+    def __init__(self):
+        self.timings, self._t = {}, time.perf_counter()
+
+    def lap(self, name: str, *arrays) -> None:
+        jax.block_until_ready(arrays)
+        now = time.perf_counter()
+        self.timings[name] = now - self._t
+        self._t = now
+
+
+def plan_grasp(
+    depth,
+    K,
+    T_world_camera,
+    mask=None,
+    *,
+    cloud=None,
+    mu: float | None = None,
+    material: str | None = None,
+    q_current=None,
+    T_world_base=None,
+    obstacles=None,
+    config: PlannerConfig = PlannerConfig(),
+    seed: int = 0,
+    verifier: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> GraspPlan:
+    """The best 12-D grasp action of the target, and the UR5 trajectory reaching it.
+
+    depth: (H, W) metres along camera z (0 = no return). K: (3, 3) intrinsics.
+    T_world_camera: (4, 4) camera pose, OpenCV axes, in a world frame whose
+    z = 0 plane is the table. mask: (H, W) bool target mask; or cloud:
+    (points (n, 3), normals (n, 3)) of the target in the world. mu: friction,
+    or material: a name in ``edgs_jax.objects.MATERIALS`` (default plastic).
+    q_current: (6,) current UR5 joints (default: a home pose above the table).
+    T_world_base: (4, 4) UR5 base (DH frame 0) in the world (default: the
+    table scene's). obstacles: optional (points (P, 3), valid (P,)) scene
+    cloud for STOMP (default: the depth image above the table minus the
+    target). verifier: optional callable actions (k, 12) -> success (k,) bool
+    run on the best ``config.verify_top`` ranked candidates before the top 3
+    are taken (simulation in the loop). Deterministic for a given ``seed``.
+    Raises InputError (bad input), NoGraspError (no feasible force-closure
+    candidate; carries the best epsilon), UnreachableError (out of reach).
+    """
+    clock = _Clock()
+    mu = _resolve_mu(mu, material)
+    T_world_base = default_base_pose() if T_world_base is None else np.asarray(T_world_base, float)
+    q_current = home_configuration(T_world_base) if q_current is None else np.asarray(q_current, float)
+    if q_current.shape != (6,) or not np.isfinite(q_current).all():
+        raise InputError(f"q_current must be 6 finite joint angles (rad), got {q_current.shape}")
+    if config.num_candidates < 2 or config.num_candidates % 2:
+        raise InputError(f"num_candidates must be even and >= 2, got {config.num_candidates}")
+    target = prepare_target(depth, K, T_world_camera, mask, cloud, config.field_nodes)
+    clock.lap("target")
+    features = extract_features(target.mask, target.depth, K, T_world_camera, points=target.solid)
+    clock.lap("features")
+
+    modes = nominal_modes(features, target, T_world_base[:3, 3], _palm_x())
+    evaluate = _candidates_fn(config.num_edges, config.min_active, config.closing_steps, config.closing_refine)
+    f32 = jnp.float32
+    common = (jnp.asarray(mu, f32), jnp.asarray(target.center, f32), jnp.asarray(target.torque_scale, f32))
+    limits = (jnp.asarray(config.max_penetration, f32), jnp.asarray(config.torsion, f32))
+    grid, h_grid, pivots = _nominal_grid(modes)
+    at_grid = evaluate(target.field, jnp.asarray(grid, f32), jnp.asarray(h_grid, f32), *common, *limits)
+    best_d = int(np.argmax(_grid_score(at_grid)))
+    p_d, R_d = grid[best_d, :3], np.asarray(rotvec_to_mat(jnp.asarray(grid[best_d, 3:])))
+    pivot = pivots[best_d]
+    k_o = float(affordance(jax.tree.map(lambda a: a[best_d], at_grid)))
+    nominal = grid[best_d]
+    clock.lap("affordance")
+
+    key = jax.random.PRNGKey(seed)
+    k_sample, k_motion = jax.random.split(key)
+    poses, h_pre = _sample_fn(config.num_candidates)(
+        k_sample, jnp.asarray(p_d, f32), jnp.asarray(R_d, f32), jnp.asarray(pivot, f32), jnp.asarray(config.sigma, f32),
+        jnp.asarray(k_o, f32), *(jnp.asarray(v, f32) for v in _thumb_range(h_grid[best_d, 5], config)),
+    )
+    batch = evaluate(target.field, poses, h_pre, *common, *limits)
+    clock.lap("candidates", batch.epsilon)
+
+    actions = np.asarray(batch.action, dtype=float)
+    epsilon = np.asarray(batch.epsilon, dtype=float)
+    fc = np.asarray(batch.force_closure)
+    feasible = np.asarray(batch.feasible)
+    if not fc.any():
+        best = float(epsilon[feasible].max()) if feasible.any() else float(epsilon.max())
+        raise NoGraspError(
+            f"no force-closure candidate among {len(epsilon)} ({int(feasible.sum())} feasible); "
+            f"best epsilon {best:.4g} (mu = {mu})", best_epsilon=best)
+    # Reachability of every candidate (a fixed shape: one compile), then the ranked reachable ones.
+    reach = np.asarray(_reachable(batch.action, jnp.asarray(T_world_base, f32), config.pregrasp_distance))
+    order = np.argsort(-np.where(fc, epsilon, -np.inf), kind="stable")[: int(fc.sum())]
+    order = order[reach[order]]
+    if len(order) == 0:
+        raise UnreachableError(
+            f"none of the {int(fc.sum())} force-closure candidates is reachable by the UR5 from its base at "
+            f"{np.round(T_world_base[:3, 3], 3).tolist()} (target centre {np.round(target.center, 3).tolist()})")
+    verified = None
+    if verifier is not None and config.verify_top > 0:
+        checked = order[: config.verify_top]
+        verified = np.asarray(verifier(actions[checked]), dtype=bool)
+        if verified.any():
+            order = np.concatenate([checked[verified], order[config.verify_top:]])
+    clock.lap("ranking")
+
+    top = order[: config.top_k]
+    if len(top) < config.top_k:  # static shapes for the motion planner: repeat the last one
+        top = np.concatenate([top, np.repeat(top[-1:], config.top_k - len(top))])
+    obstacles = scene_obstacles(depth, K, T_world_camera, target.mask) if obstacles is None else obstacles
+    motions: Motions = _motions_fn(config.pregrasp_distance, config.stomp)(
+        jnp.asarray(actions[top], f32), jnp.asarray(q_current, f32), T_world_base,
+        jnp.asarray(obstacles[0], f32), jnp.asarray(obstacles[1]), k_motion)
+    clock.lap("motion", motions.trajectory)
+    best = choose_best(motions)
+    clock.timings["total"] = sum(clock.timings.values())
+    return GraspPlan(
+        action=actions[top[best]],
+        candidates=actions,
+        epsilon=epsilon,
+        force_closure=fc,
+        feasible=feasible,
+        top3=actions[top],
+        top3_index=top,
+        best=best,
+        trajectory=np.asarray(motions.trajectory[best], dtype=float),
+        approach_index=int(motions.approach_index),
+        motion_cost=np.asarray(motions.motion_cost, dtype=float),
+        collision_free=np.asarray(motions.collision_free) & np.asarray(motions.ik_ok),
+        q_current=q_current,
+        affordance=k_o,
+        nominal=nominal,
+        contacts=np.asarray(batch.closing.contact_pos)[top],
+        contact_active=np.asarray(batch.closing.contact_active)[top],
+        mu=mu,
+        features=features,
+        target=target,
+        verified=verified,
+        timings=clock.timings,
+    )

@@ -1,0 +1,142 @@
+"""plan_grasp on MuJoCo-rendered table scenes, and its errors on bad input.
+
+References: MuJoCo renders the depth and the ground-truth mask; the arm's
+reach and clearance are checked with MuJoCo C (mj_kinematics of our UR5 MJCF
+at the planned joints), independently of the JAX kernels that planned them.
+"""
+
+import mujoco
+import numpy as np
+import pytest
+
+from edgs_jax import objects, robots
+from edgs_jax.errors import InputError, NoGraspError, UnreachableError
+from edgs_jax.planner import PlannerConfig, default_base_pose, plan_grasp
+from edgs_jax.scene import ObjectPlacement, Scene, render_observation, settle_scene
+from edgs_kernels.stomp import StompConfig
+
+# Small sizes so the suite stays fast; the planner's defaults are larger.
+CONFIG = PlannerConfig(num_candidates=256, stomp=StompConfig(num_iterations=12, num_rollouts=8))
+FLANGE_TOLERANCE = 1e-4  # m, MuJoCo FK of the planned grasp joints vs the action's wrist position
+TABLE_CLEARANCE = 0.0  # m, every arm link geom stays above the table along the trajectory
+OBJECTS = ("mug", "spam_can", "mustard_bottle", "banana")
+
+
+def _observe(name, pos=(0.05, 0.0), yaw=0.0):
+    obj = objects.get(name)
+    quat = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+    scene = settle_scene(Scene(objects=(ObjectPlacement(name, pos=(*pos, obj.rest_height + 0.002), quat=quat),)))
+    return obj, render_observation(scene)
+
+
+@pytest.fixture(scope="module")
+def mug_view():
+    return _observe("mug")
+
+
+@pytest.fixture(scope="module")
+def arm():
+    m = mujoco.MjModel.from_xml_path(str(robots.ur5().mjcf_path))
+    return m, mujoco.MjData(m)
+
+
+def _flange_and_lowest(arm, q, T_world_base):
+    m, d = arm
+    d.qpos[:6] = q
+    mujoco.mj_kinematics(m, d)
+    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "flange")
+    flange = T_world_base[:3, :3] @ d.site_xpos[site] + T_world_base[:3, 3]
+    low = np.inf
+    for g in range(m.ngeom):
+        if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_CAPSULE or m.geom_bodyid[g] == 0:
+            continue
+        r, half = m.geom_size[g, :2]
+        axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
+        for end in (d.geom_xpos[g] + half * axis, d.geom_xpos[g] - half * axis):
+            low = min(low, (T_world_base[:3, :3] @ end + T_world_base[:3, 3])[2] - r)
+    return flange, low
+
+
+@pytest.mark.parametrize("name", OBJECTS)
+def test_plan_finds_a_reachable_force_closure_grasp(name, arm):
+    obj, obs = _observe(name, yaw=0.4)
+    plan = plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu, config=CONFIG)
+    assert plan.action.shape == (12,) and plan.candidates.shape == (CONFIG.num_candidates, 12)
+    assert plan.force_closure[plan.top3_index[plan.best]]
+    assert plan.best_epsilon > 0.0
+    assert np.all((plan.action[6:] >= 0) & (plan.action[6:] <= 1))
+    T_world_base = default_base_pose()
+    flange, _ = _flange_and_lowest(arm, plan.trajectory[-1], T_world_base)
+    np.testing.assert_allclose(flange, plan.action[:3], atol=FLANGE_TOLERANCE)
+    np.testing.assert_allclose(plan.trajectory[0], plan.q_current, atol=1e-6)
+    lowest = min(_flange_and_lowest(arm, q, T_world_base)[1] for q in plan.trajectory)
+    assert lowest > TABLE_CLEARANCE
+
+
+def test_plan_is_deterministic_per_seed(mug_view):
+    obj, obs = mug_view
+    args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
+    a = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=3)
+    b = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=3)
+    np.testing.assert_array_equal(a.candidates, b.candidates)
+    np.testing.assert_array_equal(a.action, b.action)
+    np.testing.assert_array_equal(a.trajectory, b.trajectory)
+    assert set(a.timings) >= {"target", "features", "affordance", "candidates", "ranking", "motion", "total"}
+
+
+def test_plan_from_a_cloud_matches_the_mask_route(mug_view):
+    obj, obs = mug_view
+    mask = obs.segmentation == 1
+    from edgs_jax.perception.cloud import masked_cloud
+
+    cloud = masked_cloud(obs, mask)
+    plan = plan_grasp(obs.depth, obs.K, obs.T_world_camera, cloud=cloud, mu=obj.mu, config=CONFIG)
+    assert plan.force_closure.any()
+    assert np.linalg.norm(plan.target.center - obs_center(obs)) < 0.03
+
+
+def obs_center(obs):
+    pts = obs.points_world()[obs.segmentation == 1]
+    return np.nanmean(pts, axis=0)
+
+
+def test_bad_inputs_name_the_problem(mug_view):
+    obj, obs = mug_view
+    mask = obs.segmentation == 1
+    args = (obs.depth, obs.K, obs.T_world_camera)
+    with pytest.raises(InputError, match="empty"):
+        plan_grasp(*args, np.zeros_like(mask), config=CONFIG)
+    with pytest.raises(InputError, match="like the depth image"):
+        plan_grasp(*args, mask[:-2], config=CONFIG)
+    nan_depth = obs.depth.copy()
+    nan_depth[mask] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        plan_grasp(nan_depth, obs.K, obs.T_world_camera, mask, config=CONFIG)
+    zero_depth = obs.depth.copy()
+    zero_depth[mask] = 0.0
+    with pytest.raises(InputError, match="have depth"):
+        plan_grasp(zero_depth, obs.K, obs.T_world_camera, mask, config=CONFIG)
+    few = np.zeros_like(mask)
+    few[tuple(np.argwhere(mask)[:5].T)] = True
+    with pytest.raises(InputError, match="at least"):
+        plan_grasp(*args, few, config=CONFIG)
+    with pytest.raises(InputError, match="unknown material"):
+        plan_grasp(*args, mask, material="unobtainium", config=CONFIG)
+
+
+def test_no_force_closure_reports_the_best_epsilon(mug_view):
+    _, obs = mug_view
+    frictionless = PlannerConfig(num_candidates=256, torsion=0.0, stomp=CONFIG.stomp)
+    with pytest.raises(NoGraspError) as err:
+        plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=0.0, config=frictionless)
+    assert err.value.best_epsilon is not None and err.value.best_epsilon <= 0.0
+    assert "best epsilon" in str(err.value)
+
+
+def test_target_out_of_reach_says_so(mug_view):
+    obj, obs = mug_view
+    far_base = default_base_pose()
+    far_base[:3, 3] = (-1.6, 0.0, 0.0)  # 1.65 m from the mug: beyond the UR5's 0.85 m reach
+    with pytest.raises(UnreachableError, match="reachable"):
+        plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu,
+                   T_world_base=far_base, q_current=np.zeros(6), config=CONFIG)
