@@ -361,6 +361,37 @@ def lift_trajectory(robot: SimRobot, lift: float, duration: float) -> tuple[np.n
     return joint_path(np.stack([q0, np.asarray(q1, np.float64)]), duration, robot.control_period), bool(ok)
 
 
+def approach_path(robot: SimRobot, action, standoff: float = 0.10, duration: float = 3.0) -> tuple[np.ndarray, bool]:
+    """A plain approach (T, 6) to a 12-D world action, and whether IK found it: no obstacle avoidance.
+
+    Joint-space ``joint_path`` from the current joints to the pose
+    ``standoff`` m back along the palm normal (hand -x), then to the grasp
+    pose, each by ``ur5_ik_nearest`` from the previous configuration (the
+    hand frame is the flange frame). For tests and benchmarks; the
+    planner's STOMP trajectories avoid obstacles.
+    """
+    a = np.asarray(action, dtype=np.float64)
+    T_grasp = np.eye(4)
+    T_grasp[:3, :3] = _rotvec_mat(a[3:6])
+    T_grasp[:3, 3] = a[:3]
+    T_pre = T_grasp.copy()
+    T_pre[:3, 3] -= standoff * T_grasp[:3, 0]
+    q0 = robot.joint_positions()
+    q_pre, ok1 = _ik_nearest(jnp.asarray(np.linalg.solve(robot.T_world_base, T_pre)), jnp.asarray(q0))
+    q_g, ok2 = _ik_nearest(jnp.asarray(np.linalg.solve(robot.T_world_base, T_grasp)), q_pre)
+    path = joint_path(np.stack([q0, np.asarray(q_pre, np.float64), np.asarray(q_g, np.float64)]), duration,
+                      robot.control_period)
+    return path, bool(ok1) and bool(ok2)
+
+
+def _rotvec_mat(r: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(q, r / max(np.linalg.norm(r), 1e-12), float(np.linalg.norm(r)))
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, q)
+    return R.reshape(3, 3)
+
+
 def joint_path(waypoints, duration: float, period: float = CB3_CONTROL_PERIOD) -> np.ndarray:
     """Joint trajectory (T, 6) at spacing ``period`` through waypoints (K, 6), rest to rest at each one.
 

@@ -12,17 +12,16 @@ import math
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from edgs_jax import objects
 from edgs_jax.drivers.interface import HandStatus, Robot, validate_hand_command, validate_trajectory
 from edgs_jax.errors import DriverError, InputError, SafetyEnvelopeError
 from edgs_jax.scene import ObjectPlacement, Scene
-from edgs_jax.sim import HOME_Q, SimRobot, execute_grasp, joint_path
+from edgs_jax.sim import HOME_Q, SimRobot, approach_path, execute_grasp, joint_path
 from edgs_jax.verify import ProtocolSettings, build_verify_model, verify_candidates
 from edgs_jax.verify.closing import power_grasp_action
 from edgs_jax.verify.model import as_pose_matrix
-from edgs_kernels.ur5 import ur5_fk, ur5_ik_nearest
+from edgs_kernels.ur5 import ur5_fk
 
 FK_TOL = 1e-6  # m / rotation-matrix entries: MuJoCo's flange site vs the DH kernel
 TRACKING_TOL = 0.02  # rad: largest joint error while following a 2 s move
@@ -44,12 +43,6 @@ def robot(can):
     r = SimRobot(_scene(can))
     yield r
     r.close()
-
-
-def _ik(robot, T_world_flange, q_ref):
-    q, ok = ur5_ik_nearest(jnp.asarray(np.linalg.solve(robot.T_world_base, T_world_flange)), jnp.asarray(q_ref))
-    assert bool(ok)
-    return np.asarray(q, dtype=np.float64)
 
 
 def test_implements_the_robot_interface(robot):
@@ -129,14 +122,9 @@ def test_renders_the_scene(robot):
 
 
 def _grasp_trajectory(robot, action):
-    T_wh = np.eye(4)
-    T_wh[:3, :3] = Rotation.from_rotvec(action[3:6]).as_matrix()
-    T_wh[:3, 3] = action[:3]
-    T_pre = T_wh.copy()
-    T_pre[:3, 3] -= 0.10 * T_wh[:3, 0]  # 10 cm back along the palm normal
-    q0 = robot.joint_positions()
-    q_pre = _ik(robot, T_pre, q0)
-    return joint_path(np.stack([q0, q_pre, _ik(robot, T_wh, q_pre)]), 3.0, robot.control_period)
+    path, ok = approach_path(robot, action)
+    assert ok
+    return path
 
 
 def test_known_good_grasp_lifts_the_can(robot, can):

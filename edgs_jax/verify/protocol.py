@@ -76,7 +76,11 @@ class ProtocolSettings:
     timestep: float = 0.004
     impratio: float = 10.0
     noslip_iterations: int = 0
-    solver_iterations: int = 50
+    # Newton solver caps (MuJoCo's defaults: 100 / 50). With 20 / 20, MuJoCo C's verdicts on 64 perturbed
+    # grasps equal those at 100 / 50 (displacements within 1e-5 m); 10 line-search iterations are too few
+    # (elliptic cones, impratio 10). Lower caps matter to MJX, whose batched while-loops run to the
+    # slowest environment.
+    solver_iterations: int = 20
     solver_ls_iterations: int = 20
     solver_tolerance: float = 1e-6  # MJX runs in float32: 1e-8 (MuJoCo's default) is out of its reach
     mjx_max_contacts: int = 24  # MJX keeps the deepest this many contacts (MuJoCo C has no budget)
