@@ -28,6 +28,8 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from edgs_jax import enable_compilation_cache
 from edgs_kernels import quality, wrench
@@ -43,8 +45,15 @@ def _wrenches(n: int, seed: int) -> np.ndarray:
 
 
 def _time_ours(w: np.ndarray, dtype, budget: int) -> dict:
-    fn = jax.jit(jax.vmap(lambda x: quality.grasp_quality(x, budget=budget)))
-    x = jnp.asarray(w, dtype)
+    kernel = jax.vmap(lambda x: quality.grasp_quality(x, budget=budget))
+    devices = jax.devices()
+    if len(devices) > 1 and len(w) % len(devices) == 0:  # one shard of the batch per CPU device
+        mesh = Mesh(np.array(devices), ("batch",))
+        fn = jax.jit(jax.shard_map(kernel, mesh=mesh, in_specs=P("batch"), out_specs=P("batch"), check_vma=False))
+        x = jax.device_put(jnp.asarray(w, dtype), NamedSharding(mesh, P("batch")))
+    else:
+        fn = jax.jit(kernel)
+        x = jnp.asarray(w, dtype)
     t0 = time.perf_counter()
     eps, fc = jax.block_until_ready(fn(x))
     first = time.perf_counter() - t0
@@ -98,6 +107,18 @@ def _accuracy(ours: dict, ref: dict, idx: np.ndarray) -> dict:
     }
 
 
+def _sweep(w: np.ndarray, ref: dict, idx: np.ndarray, budgets: list[int]) -> list[dict]:
+    """Accuracy (float64) and speed (float32, warm) against the walk budget."""
+    print(f"{'budget':>6} {'f32 grasps/s':>13} {'p99 rel err':>12} {'> 1% err':>9} {'max err':>8}")
+    out = []
+    for budget in budgets:
+        fast = _time_ours(w, jnp.float32, budget)
+        acc = _accuracy(_time_ours(w[idx], jnp.float64, budget), ref, np.arange(len(idx)))
+        out.append({"budget": budget, "float32_grasps_per_s": fast["grasps_per_s"], **acc})
+        print(f"{budget:>6} {fast['grasps_per_s']:>13,.0f} {acc['rel_err_p99']:>12.2e} {acc['rel_err_gt_1pct']:>9.4f} {acc['rel_err_max']:>8.2g}")
+    return out
+
+
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num", type=int, default=10_000, help="random grasps (5 contacts, 8 edges)")
@@ -106,10 +127,14 @@ def main(argv=None) -> dict:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="tiny sizes (smoke test)")
     parser.add_argument("--no-cache", action="store_true", help="leave the persistent compilation cache off")
+    parser.add_argument("--devices", type=int, default=1, help="CPU devices (XLA host devices), batch sharded across them")
+    parser.add_argument("--sweep", type=str, default="48,64,80,96,128", help="budgets for the accuracy/speed sweep ('' to skip)")
     parser.add_argument("--json", type=str, default=None, help="also write the JSON line to this path")
     args = parser.parse_args(argv)
+    if args.devices > 1:  # read when the CPU backend starts, i.e. before the first computation
+        os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={args.devices}"
     if args.quick:
-        args.num, args.ref_subset = 256, 64
+        args.num, args.ref_subset, args.sweep = 256, 64, "48"
     if not args.no_cache:
         enable_compilation_cache()
     jax.config.update("jax_enable_x64", True)
@@ -133,6 +158,7 @@ def main(argv=None) -> dict:
         "linprog_grasps_per_s": ref["lp_grasps_per_s"],
         "cache": not args.no_cache,
         "machine": f"{platform.machine()} {os.cpu_count()} cpus, load {os.getloadavg()[0]:.1f}",
+        "devices": len(jax.devices()),
         "jax": jax.__version__,
     }
     for name, o in ours.items():
@@ -158,6 +184,8 @@ def main(argv=None) -> dict:
     print(f"{'method':<22} {'grasps/s':>12}  {'vs qhull / LP':>14}  accuracy vs qhull (closed) and LP; times")
     for name, rate, ratio, note in rows:
         print(f"{name:<22} {rate:>12,.0f}  {ratio:>14}  {note}")
+    if args.sweep:
+        result["sweep"] = _sweep(w, ref, idx, [int(b) for b in args.sweep.split(",")])
     line = json.dumps(result)
     print(line)
     if args.json:

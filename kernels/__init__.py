@@ -62,6 +62,15 @@ from edgs_kernels.sdf import SDFField, point_triangle_distance_sq, sdf, sdf_and_
 from edgs_kernels.hand_points import HandPoints, hand_points, points_in_hand
 from edgs_kernels.closing import Closing, PlacedField, close_hand, placed_field
 from edgs_kernels.intersection import Intersection, ThumbCurve, intersection_features, thumb_contact_curve
+from edgs_kernels.wrench import contact_wrenches, friction_cone, torque_scale, wrenches_per_contact
+from edgs_kernels.quality import (
+    enclosing_radius,
+    epsilon,
+    epsilon_surrogate,
+    force_closure,
+    grasp_quality,
+    soft_epsilon,
+)
 
 __all__ = [
     "Candidate",
@@ -138,4 +147,14 @@ __all__ = [
     "intersection_features",
     "ThumbCurve",
     "thumb_contact_curve",
+    "friction_cone",
+    "contact_wrenches",
+    "torque_scale",
+    "wrenches_per_contact",
+    "epsilon",
+    "force_closure",
+    "grasp_quality",
+    "epsilon_surrogate",
+    "soft_epsilon",
+    "enclosing_radius",
 ]

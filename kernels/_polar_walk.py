@@ -174,7 +174,7 @@ def _step(lanes: _Lanes, wrenches, wnorm, rhs, num_starts: int, bits: int, tol_r
     tableau = jnp.where(i_on[:, None], q_on[None].astype(dtype), tableau)  # entering row = e_q exactly
     tableau = jnp.where(restart[None, None], wrenches, tableau)
     basis = jnp.where(q_on[None], new_col_e[:, None], lanes.basis - new_col_e[:, None] * row_t[None])
-    slack = jnp.where(i_on, 0.0, lanes.slack - (t * sigma)[None] * col_t)
+    slack = jnp.where(i_on, 0.0, jnp.maximum(lanes.slack - (t * sigma)[None] * col_t, 0.0))
     return _Lanes(
         tableau=tableau,
         basis=jnp.where(restart[None, None], eye, basis),
