@@ -13,7 +13,11 @@ frame k, so each geom's end points are expressed once in its DH frame
   cross-section; its caps reach past the box's ends by at most that radius.
 - The hand's geoms are taken at one hand configuration ``h`` (default open,
   the pre-shape it travels in) and ride on DH frame 6 (the hand's root is
-  the flange frame).
+  the flange frame). Each finger's link capsules become the one capsule
+  through their farthest end points (straight when open); the thumb's links
+  (not in line) and the palm's boxes keep one capsule each; the knuckle
+  blocks (inside the fingers' first capsules) are dropped: 12 capsules, so
+  STOMP's cost stays low.
 - The base body's geoms are left out: they cannot move and touch the table;
   the shoulder's are kept for the cloud but not checked against the table
   (``check_table``): with the base upright they turn at a constant height.
@@ -60,6 +64,23 @@ def _arm_frame(m: mujoco.MjModel, body: int) -> int | None:
     return None
 
 
+def _merge(rows):
+    """One capsule through the two farthest end points of a straight chain's capsules (largest radius)."""
+    ends = [(r[0], r[1]) for r in rows] + [(r[2], r[3]) for r in rows]
+    pts = np.array([p for _, p in ends])
+    i, j = np.unravel_index(np.argmax(np.linalg.norm(pts[:, None] - pts[None], axis=-1)), (len(pts), len(pts)))
+    return (ends[i][0], pts[i], ends[j][0], pts[j], max(r[4] for r in rows))
+
+
+def _hand_group(m: mujoco.MjModel, g: int) -> str:
+    """'palm' (kept geom by geom) or the name of a straight finger (merged into one capsule)."""
+    body = m.body(int(m.geom_bodyid[g])).name.removeprefix("robot/")
+    for finger in ("little", "ring", "middle", "index"):
+        if body.startswith(finger):
+            return finger
+    return "palm"  # the palm, and the thumb, whose links are not in line
+
+
 @functools.lru_cache(maxsize=4)
 def _capsules(with_hand: bool, h: tuple[float, ...]) -> ArmCapsules:
     m = mujoco.MjModel.from_xml_path(str(robots.model_path(robots.UR5_HAND_FILE)))
@@ -69,19 +90,25 @@ def _capsules(with_hand: bool, h: tuple[float, ...]) -> ArmCapsules:
         d.qpos[6:18] = np.asarray(hand_qpos(hand, jnp.asarray(h, dtype=jnp.float32)), dtype=float)
         frames = np.asarray(ur5_fk_frames(jnp.zeros(6, jnp.float32)), dtype=float)
     mujoco.mj_kinematics(m, d)
-    rows = []
+    rows, hand_rows = [], {}
     for g in range(m.ngeom):
         frame = _arm_frame(m, int(m.geom_bodyid[g]))
         if frame is None or m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0:
             continue
-        in_hand = m.body(int(m.geom_bodyid[g])).name not in _ARM_BODIES and frame == 6
-        if in_hand and not with_hand:
-            continue
+        in_hand = m.body(int(m.geom_bodyid[g])).name.removeprefix("robot/") not in _ARM_BODIES
+        if in_hand and (not with_hand or m.geom(g).name.startswith("knuckle")):
+            continue  # the knuckle blocks lie inside the fingers' first capsules
         centre, axis, half, radius = _geom_axis_and_size(m, d, g)
         inv = np.linalg.inv(frames[frame])
         a = inv[:3, :3] @ (centre - half * axis) + inv[:3, 3]
         b = inv[:3, :3] @ (centre + half * axis) + inv[:3, 3]
-        rows.append((frame, a, frame, b, radius))
+        row = (frame, a, frame, b, radius)
+        group = _hand_group(m, g) if in_hand else None
+        if group in (None, "palm"):
+            rows.append(row)
+        else:
+            hand_rows.setdefault(group, []).append(row)
+    rows += [_merge(parts) for parts in hand_rows.values()]
     fa, pa, fb, pb, rad = zip(*rows)
     return ArmCapsules(
         frame_a=np.asarray(fa, np.int32),

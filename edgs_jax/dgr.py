@@ -29,9 +29,9 @@ from edgs_kernels.rotations import pose_to_mat, rotvec_to_mat, rotvec_to_quat
 from edgs_kernels.stomp import StompConfig, StompScene, motion_cost, stomp_plan_goals
 from edgs_kernels.ur5 import ur5_fk, ur5_fk_frames, ur5_ik
 
-OBSTACLE_POINTS = 256  # fixed size of the scene cloud STOMP sees (one compile)
+OBSTACLE_POINTS = 128  # fixed size of the scene cloud STOMP sees (one compile)
 OBSTACLE_MIN_HEIGHT = 0.01  # m above the table: lower points belong to the table plane
-OBSTACLE_VOXEL = 0.02  # m, thinning of the scene cloud
+OBSTACLE_VOXEL = 0.03  # m, thinning of the scene cloud
 TARGET_MARGIN_PX = 6  # pixels around the target mask also left out of the obstacles
 HOME_FLANGE = (0.0, 0.0, 0.45)  # m above the table centre, fingers down: the default start
 APPROACH_STEPS = 10  # waypoints of the final approach from pre-grasp to grasp

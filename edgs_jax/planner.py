@@ -105,7 +105,8 @@ class GraspPlan:
     top3_index: (k,) their rows in ``candidates``; best: index into top3.
     trajectory: (T, 6) UR5 joints of A_best, q_current -> pre-grasp -> grasp;
     approach_index: first waypoint of the straight approach. motion_cost:
-    (k,) rad. q_current: (6,). affordance: K_o. nominal: (6,) pose D.
+    (k,) rad. q_current: (6,). affordance: K_o. nominal: (6,) pose D;
+    pivot: (3,) its grasp point in the hand frame (the sampling turns about it).
     contacts: (k, 5, 3) world, contact_active (k, 5) of the top 3.
     features, target: the DGCG inputs. timings: stage -> seconds.
     """
@@ -125,6 +126,7 @@ class GraspPlan:
     q_current: np.ndarray
     affordance: float
     nominal: np.ndarray
+    pivot: np.ndarray
     contacts: np.ndarray
     contact_active: np.ndarray
     mu: float
@@ -362,6 +364,7 @@ def plan_grasp(
         q_current=q_current,
         affordance=k_o,
         nominal=nominal,
+        pivot=pivot,
         contacts=np.asarray(batch.closing.contact_pos)[top],
         contact_active=np.asarray(batch.closing.contact_active)[top],
         mu=mu,
