@@ -20,8 +20,8 @@ rejected (RecognitionError) rather than resolved to an object.
 Systems (ablation, each adds to the one before): free n-gram recognition;
 the command grammar over the scene's names (pocketsphinx defaults, every
 attribute word on every object); attributes bound to the scene's objects;
-comfort noise (no digital silence); wider beams; grammar priors ("the",
-colours) without position adjectives; Wiener denoising; British
+comfort noise (no digital silence); wider beams; a tighter grammar (no
+position adjectives: "the left mug"); Wiener denoising; British
 pronunciation variants; the confidence gate (= ``DEFAULT_CONFIG``). For the
 default system a rejected command is also said once more (same voice, a
 different speed and noise draw): accuracy after one repeat.
@@ -57,13 +57,13 @@ RECOLOURS = ("red", "blue", "green", "yellow", "white", "black", "orange", "purp
 OUT_OF_GRAMMAR = ("what time is it in london", "turn off the lights in the kitchen",
                   "the weather will be sunny tomorrow", "i think we should go home now")
 _BASE = dict(lw=6.5, beam=1e-48, wbeam=7e-29, comfort_noise_rms=0.0, denoise=False, british_variants=False,
-             position_adjectives=True, priors=False, min_confidence=0.0)
+             position_adjectives=True, min_confidence=0.0)
 _STEPS = [  # (system, what it adds), cumulative
     ("grammar", dict(bind=False)),
     ("+bound", dict(bind=True)),
     ("+comfort", dict(comfort_noise_rms=DEFAULT_CONFIG.comfort_noise_rms)),
     ("+beams", dict(beam=DEFAULT_CONFIG.beam, wbeam=DEFAULT_CONFIG.wbeam)),
-    ("+priors", dict(position_adjectives=DEFAULT_CONFIG.position_adjectives, priors=DEFAULT_CONFIG.priors)),
+    ("+tight", dict(position_adjectives=DEFAULT_CONFIG.position_adjectives)),
     ("+denoise", dict(denoise=DEFAULT_CONFIG.denoise)),
     ("+variants", dict(british_variants=DEFAULT_CONFIG.british_variants)),
     ("+gate", dict(min_confidence=DEFAULT_CONFIG.min_confidence)),

@@ -337,6 +337,16 @@ def test_babble_is_rejected_with_please_repeat(vocab):
     assert err.value.confidence < DEFAULT_CONFIG.min_confidence
 
 
+def test_a_second_call_reuses_the_grammar_search(vocab):
+    from edgs_jax.voice import asr
+
+    recognize(str(_demo_wav()), vocab)
+    engine = asr._engine(DEFAULT_CONFIG)
+    searches, words = dict(engine._searches), set(engine._words)
+    recognize(str(_demo_wav()), vocab)
+    assert engine._searches == searches and engine._words == words
+
+
 def test_free_recognition_without_vocabulary():
     rec = recognize(str(_demo_wav()))
     assert rec.source == "free" and rec.command is None and isinstance(rec.text, str) and rec.text

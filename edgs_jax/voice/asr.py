@@ -56,7 +56,6 @@ class AsrConfig:
     denoise: Wiener noise suppression of the segment.
     british_variants: add non-rhotic pronunciation variants of the grammar's words.
     position_adjectives: the grammar also allows "the left mug" (besides "the mug on the left").
-    priors: grammar weights favouring "the" and colour words (see grammar.py).
     llr_center, llr_width: confidence = sigmoid((llr - llr_center) / llr_width), llr the
         best parse's path score minus a free phone loop's, per frame (log_1.0001 units of
         pocketsphinx's scores, which it normalises by the best senone of each frame): about
@@ -75,8 +74,7 @@ class AsrConfig:
     denoise: bool = True
     british_variants: bool = True
     position_adjectives: bool = False
-    priors: bool = True
-    llr_center: float = -11.0
+    llr_center: float = -12.0
     llr_width: float = 2.0
     min_confidence: float = 0.5
     free_fallback: bool = True
@@ -193,8 +191,7 @@ class _Engine:
         frames = max(d.n_frames(), 1)
         if hyp is None or not hyp.hypstr:
             return "", -math.inf, frames
-        return hyp.hypstr, math.log(max(hyp.score, 1e-300)) / math.log(_LOG_BASE), frames
-
+        return hyp.hypstr, _log_score(hyp.score), frames
 
     def alternatives(self, n: int, best: str) -> list[tuple[str, float]]:
         """Up to ``n`` distinct texts (and scores) other than ``best`` from the last decode's lattice."""
@@ -202,7 +199,7 @@ class _Engine:
         for hyp in itertools.islice(self.decoder.nbest(), 50 * n):
             if hyp.hypstr and hyp.hypstr not in seen:
                 seen.add(hyp.hypstr)
-                out.append((hyp.hypstr, math.log(max(hyp.score, 1e-300)) / math.log(_LOG_BASE)))
+                out.append((hyp.hypstr, _log_score(hyp.score)))
                 if len(out) == n:
                     break
         return out
@@ -214,6 +211,11 @@ DEFAULT_CONFIG = AsrConfig()
 @functools.lru_cache(maxsize=4)
 def _engine(config: AsrConfig) -> _Engine:
     return _Engine(config)
+
+
+def _log_score(value: float) -> float:
+    """pocketsphinx hands scores out as ``1.0001 ** score``; back to the log_1.0001 score."""
+    return math.log(max(value, 1e-300)) / math.log(_LOG_BASE)
 
 
 def _sigmoid(x: float) -> float:
@@ -270,7 +272,7 @@ def recognize(
         search, source = engine.free_search(), "free"
     else:
         engine.add_words(grammar_words(vocabulary), vocabulary.pronunciations)
-        search = engine.search(vocabulary.key(), build_jsgf(vocabulary, config.position_adjectives, config.priors))
+        search = engine.search(vocabulary.key(), build_jsgf(vocabulary, config.position_adjectives))
         source = "grammar"
     text, score, frames = engine.decode(search, seg)
     if not text and vocabulary is not None and config.free_fallback:

@@ -2,11 +2,11 @@
 
 One sentence shape covers the requests of a pick-and-hand task::
 
-    [please] request target [place] [please | thanks | thank you]
+    command = [please] request target [please | thanks | thank you]
     request = [can you | could you | would you] [please] verb | i want | i need | ...
     target  = [det] object-phrase [place]
-            object-phrase = [shape] [colour] [material] (name | synonym)
             | [the] ordinal object-phrase from the (left | right | front | back)
+    object-phrase = [shape] [colour] [material] (name | synonym)
 
 e.g. "could you please hand me the red mug on the left, thank you". The
 request, determiner and polite words are fixed English; object names,
@@ -36,22 +36,10 @@ PLACE_FORMS = {
     "farthest": ("farthest from me", "farthest away"), "furthest": ("furthest from me", "furthest away"),
 }
 ORDINAL_SIDES = ("left", "right", "front", "back")
-ORDINAL_WEIGHT = 0.05  # prior of the ordinal form against the plain one (keeps ordinals from absorbing noise)
-# Priors (JSGF weights, relative): "the" is the usual determiner; colour is the usual modifier
-# in a referring expression, a shape or material word is said against no word 1 : 4.
-DETERMINER_WEIGHTS = {"the": 1.0, "a": 0.3, "an": 0.3, "that": 0.3, "this": 0.3}
-OTHER_MODIFIER_WEIGHT = 0.25
 
 
 def _alts(phrases) -> str:
     return " | ".join(sorted(set(phrases)))
-
-
-def _weighted(weights: dict) -> str:
-    """Weighted alternation ``/w1/ a | /w2/ b``; plain if all weights are equal."""
-    if len(set(weights.values())) <= 1:
-        return _alts(weights)
-    return " | ".join(f"/{w:g}/ {p}" for p, w in sorted(weights.items()))
 
 
 def _places(positions) -> list[str]:
@@ -81,28 +69,28 @@ def _modifier_slots(v: Vocabulary, name: str) -> list[tuple[str, list[str]]]:
             ("material", [m for m in mods if m in materials])]
 
 
-def build_jsgf(vocabulary: Vocabulary, position_adjectives: bool = False, priors: bool = True) -> str:
+def build_jsgf(vocabulary: Vocabulary, position_adjectives: bool = False) -> str:
     """JSGF V1.0 text of the command grammar (top rule ``<command>``).
 
     Each object gets its own noun-phrase rule ``<npK> = [shape] [colour]
     [material] (names)`` over :meth:`Vocabulary.modifiers` of that object, so a
     bound vocabulary only lets an object's own attributes modify it. An
     ordinal needs its reference side ("the second mug from the left").
-    ``position_adjectives``: allow "the left mug", "the closest mug". ``priors``: weight
-    "the" over other determiners and colours over other modifiers (``*_WEIGHT(S)``).
+    ``position_adjectives``: also allow "the left mug", "the closest mug" (measured: more
+    confusions than it is worth, off by default). Alternatives carry no JSGF weights:
+    pocketsphinx's FSG search barely feels them (measured), the acoustics decide.
     """
     v = vocabulary
     phrases = v.object_phrases()
     sides = [w for w in ORDINAL_SIDES if w in v.positions]
-    plain, ordinal = 1.0, ORDINAL_WEIGHT
     adjective = "[<position>] " if position_adjectives else ""
-    target = f"/{plain}/ [<det>] {adjective}<np> [<place>]"
+    target = f"[<det>] {adjective}<np> [<place>]"
     if sides:
-        target += f" | /{ordinal}/ [the] <ordinal> <np> from the ({_alts(sides)})"
+        target += f" | [the] <ordinal> <np> from the ({_alts(sides)})"
     rules = {
         "request": f"[{_alts(ASKS)}] [please] ({_alts(VERBS)}) | {_alts(WANTS)}",
         "target": target,
-        "det": _weighted(DETERMINER_WEIGHTS if priors else dict.fromkeys(DETERMINERS, 1.0)),
+        "det": _alts(DETERMINERS),
         "np": " | ".join(f"<np{k}>" for k in range(len(v.objects))),
         "ordinal": _alts(ORDINALS),
         **({"position": _alts(v.positions)} if position_adjectives else {}),
@@ -115,8 +103,7 @@ def build_jsgf(vocabulary: Vocabulary, position_adjectives: bool = False, priors
         for kind, words in _modifier_slots(v, name):
             if words:
                 rules[f"{kind}{k}"] = _alts(words)
-                rare = priors and kind != "color"
-                slots.append(f"(/{OTHER_MODIFIER_WEIGHT:g}/ <{kind}{k}> | /1/ <NULL>)" if rare else f"[<{kind}{k}>]")
+                slots.append(f"[<{kind}{k}>]")
         rules[f"np{k}"] = " ".join([*slots, f"({names})"])
     lines = [
         "#JSGF V1.0;",
