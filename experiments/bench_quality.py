@@ -57,28 +57,32 @@ def _time_ours(w: np.ndarray, dtype, budget: int) -> dict:
     t0 = time.perf_counter()
     eps, fc = jax.block_until_ready(fn(x))
     first = time.perf_counter() - t0
-    warm = []
+    warm, cpu = [], []
     for _ in range(3):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         jax.block_until_ready(fn(x))
         warm.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     return {
         "eps": np.asarray(eps, np.float64),
         "fc": np.asarray(fc),
         "first_call_s": first,
         "warm_s": min(warm),
         "grasps_per_s": len(w) / min(warm),
+        "cpu_us_per_grasp": min(cpu) / len(w) * 1e6,
     }
 
 
 def _reference_loops(w: np.ndarray) -> dict:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     hull = [qhull_epsilon(x) for x in w]
-    t_hull = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t_hull, c_hull = time.perf_counter() - t0, time.process_time() - c0
+    t0, c0 = time.perf_counter(), time.process_time()
     lp = [lp_force_closure(x) for x in w]
-    t_lp = time.perf_counter() - t0
+    t_lp, c_lp = time.perf_counter() - t0, time.process_time() - c0
     return {
+        "qhull_cpu_us_per_grasp": c_hull / len(w) * 1e6,
+        "lp_cpu_us_per_grasp": c_lp / len(w) * 1e6,
         "qhull_eps": np.array([h[0] for h in hull]),
         "lp_fc": np.array([v for v, _ in lp]),
         "lp_margin": np.array([m for _, m in lp]),
@@ -92,6 +96,7 @@ def _accuracy(ours: dict, ref: dict, idx: np.ndarray) -> dict:
     q = ref["qhull_eps"]
     closed = q > MARGIN
     rel = np.abs(eps[closed] - q[closed]) / q[closed]
+    big = q[closed] >= 1e-3
     margin = np.where(ref["lp_fc"], ref["lp_margin"], np.where(ref["lp_margin"] < 0, -q, 0.0))
     clear = margin > MARGIN
     clear_hull = np.abs(q) > MARGIN
@@ -101,6 +106,7 @@ def _accuracy(ours: dict, ref: dict, idx: np.ndarray) -> dict:
         "rel_err_p99": float(np.percentile(rel, 99)),
         "rel_err_max": float(rel.max()),
         "rel_err_gt_1pct": float((rel > 0.01).mean()),
+        "rel_err_p99_eps_ge_1e-3": float(np.percentile(rel[big], 99)),
         "verdict_agree_lp": float((fc[clear] == ref["lp_fc"][clear]).mean()),
         "verdict_compared_lp": int(clear.sum()),
         "verdict_agree_qhull_sign": float((fc[clear_hull] == (q[clear_hull] > 0)).mean()),
@@ -146,7 +152,10 @@ def main(argv=None) -> dict:
     ours = {name: _time_ours(w, dt, args.budget) for name, dt in (("float32", jnp.float32), ("float64", jnp.float64))}
     ref = _reference_loops(w[idx])
 
-    rows = [("qhull epsilon loop", ref["qhull_grasps_per_s"], "", ""), ("linprog verdict loop", ref["lp_grasps_per_s"], "", "")]
+    rows = [
+        ("qhull epsilon loop", ref["qhull_grasps_per_s"], "", f"cpu {ref['qhull_cpu_us_per_grasp']:.0f} us/grasp"),
+        ("linprog verdict loop", ref["lp_grasps_per_s"], "", f"cpu {ref['lp_cpu_us_per_grasp']:.0f} us/grasp"),
+    ]
     result = {
         "benchmark": "bench_quality",
         "num_grasps": args.num,
@@ -156,6 +165,8 @@ def main(argv=None) -> dict:
         "edges": 8,
         "qhull_grasps_per_s": ref["qhull_grasps_per_s"],
         "linprog_grasps_per_s": ref["lp_grasps_per_s"],
+        "qhull_cpu_us_per_grasp": ref["qhull_cpu_us_per_grasp"],
+        "linprog_cpu_us_per_grasp": ref["lp_cpu_us_per_grasp"],
         "cache": not args.no_cache,
         "machine": f"{platform.machine()} {os.cpu_count()} cpus, load {os.getloadavg()[0]:.1f}",
         "devices": len(jax.devices()),
@@ -169,6 +180,8 @@ def main(argv=None) -> dict:
             "first_call_s": o["first_call_s"],
             "x_qhull": o["grasps_per_s"] / ref["qhull_grasps_per_s"],
             "x_linprog": o["grasps_per_s"] / ref["lp_grasps_per_s"],
+            "cpu_us_per_grasp": o["cpu_us_per_grasp"],
+            "x_qhull_cpu_time": ref["qhull_cpu_us_per_grasp"] / o["cpu_us_per_grasp"],
             **acc,
         }
         rows.append(
@@ -176,7 +189,9 @@ def main(argv=None) -> dict:
                 f"ours {name}",
                 o["grasps_per_s"],
                 f"{o['grasps_per_s'] / ref['qhull_grasps_per_s']:.0f}x / {o['grasps_per_s'] / ref['lp_grasps_per_s']:.0f}x",
-                f"p50 {acc['rel_err_p50']:.1e} p99 {acc['rel_err_p99']:.1e} max {acc['rel_err_max']:.2g}; "
+                f"p50 {acc['rel_err_p50']:.1e} p99 {acc['rel_err_p99']:.1e} (eps>=1e-3: {acc['rel_err_p99_eps_ge_1e-3']:.1e}) "
+                f"max {acc['rel_err_max']:.2g}; cpu {o['cpu_us_per_grasp']:.0f} us/grasp "
+                f"({ref['qhull_cpu_us_per_grasp'] / o['cpu_us_per_grasp']:.0f}x qhull); "
                 f"verdict = LP {acc['verdict_agree_lp']:.4f} ({acc['verdict_compared_lp']}); "
                 f"first call {o['first_call_s']:.1f} s, warm {o['warm_s']:.3f} s",
             )

@@ -19,23 +19,31 @@ records d.
 A walk stops at a local maximum of |y| and P has many: single walks reached the
 global one 71-75% of the time on random 5-contact grasps (``quality.py`` has the
 multi-start figures). So each lane (one grasp) runs walks back to back, from
-start directions +-e_1, ..., +-e_6 in a fixed random frame, for a fixed budget
-of steps, keeping the farthest vertex: no lane idles while others finish (a
-batch of independent walks would run until its longest walk ends; walk lengths
-vary 7-30 steps).
+start directions +-e_1, ..., +-e_6 of the lane's walk frame (the caller rotates
+W into it), for a fixed budget of steps, keeping the farthest point reached:
+no lane idles while others finish (a batch of independent walks would run until
+its longest walk ends; walk lengths vary 7-30 steps, about 11 on average).
 
 Degenerate vertices (facets through a whole friction polygon are common: its 8
 edges are coplanar) are broken by perturbing the right-hand sides,
 W y <= 1 + delta_i, delta_i < 1e-9 (float64) or 1e-4 (float32); callers
 evaluate max_i w_i . u on the returned directions, so the perturbation only
-steers the walk and never enters the value.
+steers the walk and never enters the value (beyond landing on the perturbed
+vertex: float32 errors are ~4e-5 at the median). Smaller float32 perturbations
+(1e-6) gave better medians but more walks stuck on near-ties: 1.3% instead of
+0.4% of closed 3-5 contact grasps with epsilon >= 1e-3 off by more than 1%.
 
 Layout: the batch ("lanes") is the *last* axis of every array, so elementwise
 work vectorises across lanes and reductions run over leading axes (measured
 here, float32, 4,096 lanes: the same step written for ``vmap``, batch first,
 took 1.8x longer). ``argmin`` is avoided: XLA:CPU ran it 5x slower than
-``min``; the first index attaining the minimum comes from a second ``min``
-over an iota.
+``min``. The ratio test packs the row index into the low mantissa bits of the
+non-negative ratio (its bit pattern orders like its value), so one integer
+``min`` gives step and blocking row; the truncation rounds steps down, which
+keeps every slack >= 0 (exact steps cost float32 accuracy: 1.5% of closed
+grasps > 1% off instead of 1.2%). Best chunk size here: 64-128 lanes
+(0.30 us per lane-step, float32); 32 lanes: 0.52 (kernel launches), 256: 0.6
+(cache).
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Grasp quality from contact wrenches: epsilon, force closure, a smooth surrogate.
 
 One grasp per call (``wrenches`` (k, 6), e.g. from :func:`contact_wrenches`);
-batch with ``jax.vmap``. Float32 and float64 follow the input.
+batch with ``jax.vmap`` (a ``custom_vmap`` hands the whole batch to a
+batch-last solver). Float32 and float64 follow the input.
 
 Definitions (``design.md``). H = conv(w_1..w_k) is the grasp wrench space (L1).
 Force closure: the origin lies strictly inside H. Epsilon (Ferrari-Canny, L1):
@@ -9,47 +10,57 @@ the radius of the largest origin-centred ball inside H, i.e. the smallest facet
 offset of H. Here epsilon is *signed*: outside H it is minus the distance from
 the origin to H. Both cases are one formula,
 
-    epsilon = min over unit u of  h(u),   h(u) = max_i w_i . u  (support function),
+    epsilon = min over unit u of h(u),    h(u) = max_i w_i . u  (support function),
 
 so the value is continuous across the boundary of force closure and tells a
 refiner how far a grasp is from closing.
 
-Algorithm (measured on random 3-5 contact grasps; see the benchmark
-``experiments/bench_quality.py`` for the full sweep):
-- Outside H, the minimiser is u = -x*/|x*| with x* the point of H nearest the
-  origin, a convex QP solved exactly by Wolfe's min-norm-point method
-  (``_min_norm.py``).
+Algorithm. Every direction u gives h(u) >= epsilon; the solver proposes a few
+directions and epsilon is the least support value among them: an upper bound,
+exact when a proposal is the minimiser.
+- Outside H the minimiser is u = -x*/|x*|, x* the point of H nearest the origin:
+  a convex QP, solved exactly by Wolfe's min-norm-point method (``_min_norm.py``).
 - Inside H, epsilon = 1/max{|y| : W y <= 1}, the farthest vertex of the polar
-  polytope, a non-convex problem. ``_polar_walk.py`` walks vertex to vertex (a
-  simplex-style tableau, best-neighbour pivots) from ``num_starts`` start
-  directions. A walk ends at a local maximum; single walks reached the global
-  one 71-75% of the time, best-neighbour pivots beat steepest-multiplier
-  (Dantzig) pivots (47% for one walk), and misses were close to independent
-  across start directions: with 8 starts, 99.7-99.9% of closed grasps were
-  exact to 1e-6 (rest: <= 6% high). Starts are u_s = M^-1 W^T c_s for fixed
-  random c_s, M = W^T W / k, so the whole computation is frame-equivariant (a
-  rigidly moved grasp gives the same epsilon up to rounding, even where a walk
-  misses the global vertex).
-- Every candidate direction u (walk results, recession rays, -x*/|x*|) gives
-  h(u) >= epsilon, and epsilon is returned as the least h(u): an upper bound
-  that is exact when a walk reaches the farthest vertex.
-- Alternatives measured and rejected: qhull facet enumeration (exact, ~1,700
-  facets and 6.5-7 ms per 40-wrench grasp); direction sampling (an upper bound,
-  72% high at the median with 256 directions and smoothed descent);
-  an expanding polytope (EPA) in 6-D, simulated with qhull: exact in 5.6
-  iterations on average but its inner hull already has 352 facets on average
-  (1,417 max), far too many for fixed-size batched buffers.
+  polytope P; each vertex of P is a facet of H. ``_polar_walk.py`` runs simplex-
+  style tableau walks on P (ray from 0 to the boundary, free moves to a vertex,
+  then best-neighbour pivots while |y| grows), back to back from different start
+  directions within a fixed pivot budget per grasp (``budget``), and keeps the
+  farthest vertex. A walk that meets an unbounded edge proves the origin is not
+  interior and returns that recession direction (h <= 0 there).
+- Measured on random 5-contact, 8-edge grasps (qhull as the truth): a single
+  walk ends at the farthest vertex for 75% of closed grasps (89% when the
+  first start is the Mahalanobis direction -C^-1 m of the wrench cloud, used
+  here); best-neighbour pivots beat steepest-multiplier (Dantzig) pivots (47%
+  for one walk, 91% exact with 8 walks against 99.4%); misses are nearly
+  independent across starts; a tabu search continuing past local maxima was
+  worse than restarts at equal step counts (0.8-6% of grasps off by > 1%
+  against 0.5%). Error against the budget: ``experiments/bench_quality.py``
+  (at the default 96 steps: p99 relative error ~1e-9, 0.3-0.5% of closed grasps
+  more than 1% high, the rest exact).
+- Rejected alternatives, measured: qhull facet enumeration (exact; 1,660
+  facets and 4-15 ms per 40-wrench grasp here, load-dependent); direction
+  sampling (an upper bound; 72% high at the median in the issue's trial);
+  an expanding polytope (EPA, exact) simulated with qhull: 5.6 iterations on
+  average, but its inner hull already has 352 facets on average and 1,417 at
+  most, too many for fixed-size batched buffers.
 
-Force closure is ``epsilon > tol`` with tol = 128 machine epsilons times the
-largest wrench norm. This equals the LP test wherever |epsilon| exceeds the
-tolerance band: outside H Wolfe's distance is exact; on or near the boundary a
-walk meets an unbounded polar direction d (W d <= 0, so h(d) <= 0); inside,
-every candidate is an upper bound, so a true epsilon above tol is never
-reported below it.
+Force closure is ``epsilon > tol``, tol = 128 machine epsilons of the largest
+wrench norm. It matches the LP test outside the band |epsilon| <= tol: outside
+H Wolfe's distance is exact; a polar walk that meets an unbounded direction
+gives h <= ~0 (origin on or outside the boundary); inside, every candidate is
+an upper bound, so a true epsilon above tol is never reported below it.
+Float32 (measured on 3-5 contact sets against qhull): where epsilon >= 1e-3
+(wrench units) the p99 relative error is ~6e-4 and 0.4% of closed grasps are
+off by more than 1% (float64: 0.35%); below that, float32 rounding of the far
+polar vertices (|y| ~ 1/epsilon) dominates (errors of 1-15% at epsilon ~ 1e-5):
+use float64 where near-boundary values matter. The verdict is float32-exact
+wherever |epsilon| >= 1e-3.
 
-Gradients: ``epsilon`` differentiates as h(u*) with the minimising direction u*
-held fixed (Danskin / envelope theorem): exact almost everywhere. For smooth,
-everywhere-finite gradients use :func:`epsilon_surrogate`.
+Gradients: ``epsilon`` differentiates as d epsilon / d w_i = lambda_i u*, the
+envelope theorem with the KKT weights lambda of the minimising direction u*
+(the facet's barycentric weights of the foot point inside H, Wolfe's weights
+outside): exact wherever epsilon is differentiable. :func:`epsilon_surrogate`
+is smooth with finite gradients everywhere (its own docs).
 """
 
 from __future__ import annotations
