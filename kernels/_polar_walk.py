@@ -97,8 +97,8 @@ def _first_position(mask: jnp.ndarray) -> jnp.ndarray:
     return jnp.min(jnp.where(mask, iota, n), axis=0)
 
 
-def _pack_row(ratio: jnp.ndarray, valid: jnp.ndarray, row: int, bits: int) -> jnp.ndarray:
-    """Sortable keys of non-negative ratios of one row (static index) with the row in the low bits.
+def _pack_row(ratio: jnp.ndarray, valid: jnp.ndarray, row, bits: int) -> jnp.ndarray:
+    """Sortable integer keys of non-negative ratios with their row index in the low ``bits`` bits.
 
     For x >= 0 the IEEE bit pattern orders like the value, so one integer
     ``min`` over rows gives the (truncated) least ratio and the row attaining it.
@@ -118,19 +118,37 @@ def _unpack(key: jnp.ndarray, bits: int, dtype):
     return jnp.where(none, jnp.inf, value), (key & ((1 << bits) - 1)).astype(jnp.int32)
 
 
-def _step(lanes: _Lanes, wrenches, wnorm, rhs, num_starts: int, bits: int, tol_ratio, tol_gain) -> _Lanes:
+class _Move(NamedTuple):
+    """The move each lane takes this step (all (L,) unless noted)."""
+
+    q_on: jnp.ndarray  # (6, L) bool one-hot of the moving column
+    sigma: jnp.ndarray  # +1: along +E_q, -1: along -E_q
+    t: jnp.ndarray  # step length (0 where the lane stops)
+    row: jnp.ndarray  # int32 blocking (entering) constraint
+    stop: jnp.ndarray  # bool: no move (local maximum, unbounded, capped or exhausted)
+    unbounded: jnp.ndarray  # bool: an allowed move meets no constraint
+    ray_sign: jnp.ndarray  # (6, L) +-1 on the unbounded move's column, else 0
+    y_e: jnp.ndarray  # (6, L) y . E_q: the multipliers where all columns are basic
+    y_sq: jnp.ndarray  # |y|^2
+
+
+def _ratio_tests(lanes: _Lanes, wnorm, bits: int, tol_ratio):
+    """Step length and blocking row of the 12 moves +-E_q: (steps (12, L), rows (12, L), |E_q| (6, L))."""
     t_mat = lanes.tableau
-    k = t_mat.shape[0]
-    dtype = t_mat.dtype
     enorm = jnp.sqrt(jnp.sum(lanes.basis * lanes.basis, axis=0))  # (6, L)
     scaled = tol_ratio * wnorm[:, None, :] * enorm[None]
     ratio = lanes.slack[:, None, :] / t_mat
-    rows_iota = jnp.arange(k)[:, None, None]
+    rows_iota = jnp.arange(t_mat.shape[0])[:, None, None]
     key_plus = jnp.min(_pack_row(ratio, t_mat > scaled, rows_iota, bits), axis=0)
     key_minus = jnp.min(_pack_row(-ratio, t_mat < -scaled, rows_iota, bits), axis=0)
-    steps, rows = _unpack(jnp.concatenate([key_plus, key_minus]), bits, dtype)  # (12, L)
+    steps, rows = _unpack(jnp.concatenate([key_plus, key_minus]), bits, t_mat.dtype)
+    return steps, rows, enorm
 
-    y_e = jnp.sum(lanes.y[:, None, :] * lanes.basis, axis=0)  # (6, L) y . E_q
+
+def _choose(lanes: _Lanes, steps, rows, enorm, num_starts: int, tol_gain) -> _Move:
+    """Best-neighbour rule: free moves first (they complete the vertex), then the largest |y| gain."""
+    dtype = steps.dtype
+    y_e = jnp.sum(lanes.y[:, None, :] * lanes.basis, axis=0)  # (6, L)
     finite = jnp.isfinite(steps)
     t_fin = jnp.where(finite, steps, 0.0)
     gain = 2.0 * t_fin * jnp.concatenate([y_e, -y_e]) + t_fin**2 * jnp.concatenate([enorm, enorm]) ** 2
@@ -139,64 +157,80 @@ def _step(lanes: _Lanes, wrenches, wnorm, rhs, num_starts: int, bits: int, tol_r
     allowed = jnp.where(
         (lanes.walk_step == 0)[None],
         jnp.arange(12)[:, None] == first_move[None],
-        jnp.concatenate([free, jnp.ones_like(free)]),
+        jnp.concatenate([free, jnp.ones_like(free)]),  # +E_q only while column q is free
     )
     any_free = jnp.any(free, axis=0)
     preferred = allowed & jnp.where(any_free[None], jnp.concatenate([free, free]), True)
     unbounded_move = allowed & ~finite
-    is_unbounded = jnp.any(unbounded_move, axis=0)
+    unbounded = jnp.any(unbounded_move, axis=0)
     y_sq = jnp.sum(lanes.y * lanes.y, axis=0)
     score = jnp.where(preferred & finite, gain, -jnp.inf)
     best_gain = jnp.max(score, axis=0)
     improves = any_free | (best_gain > tol_gain * y_sq)
-    exhausted = lanes.start >= num_starts
-    stop = is_unbounded | ~improves | (lanes.walk_step >= MAX_WALK_STEPS) | exhausted
+    stop = unbounded | ~improves | (lanes.walk_step >= MAX_WALK_STEPS) | (lanes.start >= num_starts)
     move = _first_position(score == best_gain[None])  # (L,)
-    ray_move = _first_position(unbounded_move)
-
     move_on = jnp.arange(12)[:, None] == move[None]
-    q = move % 6
-    sigma = jnp.where(move >= 6, -1.0, 1.0).astype(dtype)
-    t = jnp.where(stop, 0.0, jnp.sum(jnp.where(move_on, t_fin, 0.0), axis=0))  # (L,)
-    row = jnp.max(jnp.where(move_on, rows, 0), axis=0)
-    q_on = jnp.arange(6)[:, None] == q[None]  # (6, L)
-    i_on = (jnp.arange(k)[:, None] == row[None]) & ~stop[None]  # (k, L)
-    col_t = jnp.sum(jnp.where(q_on[None], t_mat, 0.0), axis=1)  # (k, L)
-    col_e = jnp.sum(jnp.where(q_on[None], lanes.basis, 0.0), axis=1)  # (6, L)
+    ray_move = _first_position(unbounded_move)
+    ray_on = jnp.arange(6)[:, None] == (ray_move % 6)[None]
+    return _Move(
+        q_on=jnp.arange(6)[:, None] == (move % 6)[None],
+        sigma=jnp.where(move >= 6, -1.0, 1.0).astype(dtype),
+        t=jnp.where(stop, 0.0, jnp.sum(jnp.where(move_on, t_fin, 0.0), axis=0)),
+        row=jnp.max(jnp.where(move_on, rows, 0), axis=0),
+        stop=stop,
+        unbounded=unbounded,
+        ray_sign=jnp.where(ray_on, jnp.where(ray_move >= 6, -1.0, 1.0)[None], 0.0).astype(dtype),
+        y_e=y_e,
+        y_sq=y_sq,
+    )
+
+
+def _pivot(lanes: _Lanes, mv: _Move):
+    """Gauss-Jordan pivot on (row, q) and the step along sigma E_q: (tableau, basis, slack, y)."""
+    t_mat = lanes.tableau
+    k = t_mat.shape[0]
+    i_on = (jnp.arange(k)[:, None] == mv.row[None]) & ~mv.stop[None]  # (k, L)
+    col_t = jnp.sum(jnp.where(mv.q_on[None], t_mat, 0.0), axis=1)  # (k, L)
+    col_e = jnp.sum(jnp.where(mv.q_on[None], lanes.basis, 0.0), axis=1)  # (6, L)
     row_t = jnp.sum(jnp.where(i_on[:, None], t_mat, 0.0), axis=0)  # (6, L)
-    pivot = jnp.sum(jnp.where(q_on, row_t, 0.0), axis=0)
-    pivot = jnp.where(stop | (pivot == 0), 1.0, pivot)[None]
+    pivot = jnp.sum(jnp.where(mv.q_on, row_t, 0.0), axis=0)
+    pivot = jnp.where(mv.stop | (pivot == 0), 1.0, pivot)[None]
     new_col_t = col_t / pivot
     new_col_e = col_e / pivot
-    row_t = jnp.where(stop[None], 0.0, row_t)
+    row_t = jnp.where(mv.stop[None], 0.0, row_t)
+    q_on = mv.q_on[None]
+    tableau = jnp.where(q_on, new_col_t[:, None], t_mat - new_col_t[:, None] * row_t[None])
+    tableau = jnp.where(i_on[:, None], q_on.astype(t_mat.dtype), tableau)  # entering row = e_q exactly
+    basis = jnp.where(q_on, new_col_e[:, None], lanes.basis - new_col_e[:, None] * row_t[None])
+    step = (mv.t * mv.sigma)[None]
+    slack = jnp.where(i_on, 0.0, jnp.maximum(lanes.slack - step * col_t, 0.0))
+    return tableau, basis, slack, lanes.y + step * col_e
 
-    # A lane whose walk stops restarts at y = 0 with T = W, E = I.
-    restart = stop & ~exhausted
-    bounded_end = ~is_unbounded & (y_sq > lanes.best_sq) & (lanes.walk_step > 0)
-    new_unbounded = restart & is_unbounded & ~lanes.unbounded
-    ray_on = (jnp.arange(6)[:, None] == (ray_move % 6)[None]).astype(dtype) * jnp.where(ray_move >= 6, -1.0, 1.0)[None]
-    ray_dir = jnp.sum(lanes.basis * ray_on[None].astype(dtype), axis=1)
-    eye = jnp.eye(6, dtype=dtype)[:, :, None]
 
-    tableau = jnp.where(q_on[None], new_col_t[:, None], t_mat - new_col_t[:, None] * row_t[None])
-    tableau = jnp.where(i_on[:, None], q_on[None].astype(dtype), tableau)  # entering row = e_q exactly
-    tableau = jnp.where(restart[None, None], wrenches, tableau)
-    basis = jnp.where(q_on[None], new_col_e[:, None], lanes.basis - new_col_e[:, None] * row_t[None])
-    slack = jnp.where(i_on, 0.0, jnp.maximum(lanes.slack - (t * sigma)[None] * col_t, 0.0))
+def _step(lanes: _Lanes, wrenches, wnorm, rhs, num_starts: int, bits: int, tol_ratio, tol_gain) -> _Lanes:
+    steps, rows, enorm = _ratio_tests(lanes, wnorm, bits, tol_ratio)
+    mv = _choose(lanes, steps, rows, enorm, num_starts, tol_gain)
+    tableau, basis, slack, y = _pivot(lanes, mv)
+    # Record the farthest point so far; a lane whose walk stops restarts at y = 0, T = W, E = I.
+    restart = mv.stop & (lanes.start < num_starts)
+    farther = ~mv.unbounded & (mv.y_sq > lanes.best_sq) & (lanes.walk_step > 0)
+    new_ray = restart & mv.unbounded & ~lanes.unbounded
+    ray_dir = jnp.sum(lanes.basis * mv.ray_sign[None], axis=1)
+    eye = jnp.eye(6, dtype=tableau.dtype)[:, :, None]
     return _Lanes(
-        tableau=tableau,
+        tableau=jnp.where(restart[None, None], wrenches, tableau),
         basis=jnp.where(restart[None, None], eye, basis),
-        y=jnp.where(restart[None], 0.0, lanes.y + (t * sigma)[None] * col_e),
+        y=jnp.where(restart[None], 0.0, y),
         slack=jnp.where(restart[None], rhs, slack),
-        basic_row=jnp.where(restart[None], -1, jnp.where(q_on & ~stop[None], row[None], lanes.basic_row)),
+        basic_row=jnp.where(restart[None], -1, jnp.where(mv.q_on & ~mv.stop[None], mv.row[None], lanes.basic_row)),
         walk_step=jnp.where(restart, 0, lanes.walk_step + 1),
         start=lanes.start + restart,
-        best=jnp.where(bounded_end[None], lanes.y, lanes.best),
-        best_sq=jnp.where(bounded_end, y_sq, lanes.best_sq),
-        best_rows=jnp.where(bounded_end[None], lanes.basic_row, lanes.best_rows),
-        best_mu=jnp.where(bounded_end[None], y_e, lanes.best_mu),
-        ray=jnp.where(new_unbounded[None], ray_dir, lanes.ray),
-        unbounded=lanes.unbounded | new_unbounded,
+        best=jnp.where(farther[None], lanes.y, lanes.best),
+        best_sq=jnp.where(farther, mv.y_sq, lanes.best_sq),
+        best_rows=jnp.where(farther[None], lanes.basic_row, lanes.best_rows),
+        best_mu=jnp.where(farther[None], mv.y_e, lanes.best_mu),
+        ray=jnp.where(new_ray[None], ray_dir, lanes.ray),
+        unbounded=lanes.unbounded | new_ray,
     )
 
 
@@ -237,6 +271,13 @@ def multi_walk(wrenches: jnp.ndarray, num_starts: int, budget: int):
     state = jax.lax.fori_loop(
         0, budget, lambda _, s: _step(s, wrenches, wnorm, rhs, num_starts, bits, 64.0 * eps, 64.0 * eps), state
     )
+    return _candidates(state)
+
+
+def _candidates(state: _Lanes):
+    """The outputs of :func:`multi_walk` from the final lane state."""
+    lanes_n = state.y.shape[-1]
+    dtype = state.y.dtype
     axis = jnp.zeros((6, lanes_n), dtype).at[0].set(1.0)
     current = _unit(state.y, axis)
     best = _unit(state.best, current)

@@ -53,8 +53,8 @@ Float32 (measured on 3-5 contact sets against qhull): where epsilon >= 1e-3
 (wrench units) the p99 relative error is ~6e-4 and 0.4% of closed grasps are
 off by more than 1% (float64: 0.35%); below that, float32 rounding of the far
 polar vertices (|y| ~ 1/epsilon) dominates (errors of 1-15% at epsilon ~ 1e-5):
-use float64 where near-boundary values matter. The verdict is float32-exact
-wherever |epsilon| >= 1e-3.
+use float64 where near-boundary values matter. The float32 verdict matched
+qhull's on every test grasp with |epsilon| >= 1e-3.
 
 Gradients: ``epsilon`` differentiates as d epsilon / d w_i = lambda_i u*, the
 envelope theorem with the KKT weights lambda of the minimising direction u*
@@ -173,8 +173,9 @@ def epsilon_surrogate(
     """Differentiable surrogate of the signed epsilon for gradient refinement, ().
 
     wrenches: (k, 6). The exact solver picks the candidate directions U
-    (:func:`candidate_directions`: the minimiser of h and the other local
-    minima the walks found), held constant; the surrogate is
+    (:func:`candidate_directions`: the walks' farthest and last points, a
+    recession direction, -x*/|x*|; the minimiser of h among them), held
+    constant; the surrogate is
     :func:`soft_epsilon` over U. Its gradient is the exact gradient of that
     smooth function at fixed U (by the envelope theorem it tends to a
     subgradient of epsilon as temperature -> 0). It spreads over all wrenches
