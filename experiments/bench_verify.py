@@ -1,9 +1,10 @@
 """Verification throughput: candidates verified per second, MJX vs MuJoCo C, same candidates, verdict agreement.
 
 Candidates: a constructed palm grasp of one object (``power_grasp_action``)
-and seeded perturbations of it (wrist position N(0, 1.2 cm) per axis,
-orientation N(0, 8 deg) about a random axis, bending commands N(0, 0.06)),
-so that good and bad grasps mix. Every batch size takes the first B
+and seeded perturbations of it (wrist position N(0, 1 cm) per axis,
+orientation N(0, 8 deg) about a random axis, fingers closed to contact
+there, then N(0, 0.03) on the bending commands), so that good and bad
+grasps mix. Every batch size takes the first B
 candidates of one seeded set; each backend verifies the same ones with the
 full protocol (``ProtocolSettings()``).
 
@@ -13,7 +14,11 @@ threaded loop of ``mj_step`` over per-thread ``MjData`` (the other MuJoCo C
 way, here to measure which is faster). Cold = first call for that shape
 (model build, thread pool, XLA compile or persistent-cache load); warm =
 the second call. Agreement: the fraction of candidates whose verdict
-(success) is the same as MuJoCo C's rollout, and the confusion counts.
+(success) is the same as MuJoCo C's rollout, and the confusion counts. MJX's cold time
+is its ahead-of-time compile (``MjxRunner.compile``; nothing simulated),
+its warm time the first run after it, which loads the programs from the
+persistent compilation cache (a second full run would double the time
+MJX takes on a CPU).
 
     python -m experiments.bench_verify [--quick] [--json PATH] [--seed N] [--object NAME]
 """
@@ -42,26 +47,39 @@ from edgs_jax.verify import (  # noqa: E402
     hand_schedule,
     verify_candidates,
 )
-from edgs_jax.verify.closing import power_grasp_action  # noqa: E402
+from edgs_jax.verify.backend_mjx import mjx_runner  # noqa: E402
+from edgs_jax.verify.closing import close_on_object, power_grasp_action  # noqa: E402
 from edgs_jax.verify.model import as_pose_matrix, initial_qpos, penetration_depth  # noqa: E402
 from edgs_jax.verify.protocol import h_at_step, pose_change, verdict  # noqa: E402
 
 # (object, axis along the hand's +y, hand height of the object's origin (m), half width along the palm normal (m))
+POSITION_NOISE = 0.01  # m per axis
+ROTATION_NOISE = np.radians(8.0)  # rad about a random axis
+H_NOISE = 0.03  # on the bending commands after closing
 GRASPS = {"pringles_can": (2, 0.155, 0.038), "soda_can": (2, 0.15, 0.033), "orange": (2, 0.14, 0.036)}
 
 
 def candidates(obj, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(actions (n, 12), T_world_object (4, 4)): the constructed grasp first, then perturbations."""
+    """(actions (n, 12), T_world_object (4, 4)): the constructed grasp first, then perturbations.
+
+    A perturbation moves and turns the wrist, closes the fingers on the object
+    there (``close_on_object``, so most are contact configurations, as a
+    planner's are) and adds noise to the closed h.
+    """
     axis, height, half = GRASPS[obj.name]
     T = as_pose_matrix(np.array([0.05, -0.02, obj.rest_height, np.cos(0.3), 0.0, 0.0, np.sin(0.3)]))
     vm = build_verify_model(obj, obj.mu, ProtocolSettings())
     base = power_grasp_action(vm, T, axis=axis, height=height, half_width=half)
     rng = np.random.default_rng(seed)
     A = np.repeat(base[None], n, axis=0)
-    A[1:, :3] += rng.normal(0.0, 0.012, (n - 1, 3))
-    turn = rng.normal(0.0, np.radians(8.0), (n - 1, 1)) * _unit(rng.normal(size=(n - 1, 3)))
+    A[1:, :3] += rng.normal(0.0, POSITION_NOISE, (n - 1, 3))
+    turn = rng.normal(0.0, ROTATION_NOISE, (n - 1, 1)) * _unit(rng.normal(size=(n - 1, 3)))
     A[1:, 3:6] = (Rotation.from_rotvec(turn) * Rotation.from_rotvec(A[1:, 3:6])).as_rotvec()
-    A[1:, 6:11] = np.clip(A[1:, 6:11] + rng.normal(0.0, 0.06, (n - 1, 5)), 0.0, 1.0)
+    thumb = np.clip(base[11] + rng.normal(0.0, 0.05, n - 1), 0.0, 1.0)
+    pos, quat = hand_poses_in_object(A, T)
+    for i in range(1, n):
+        A[i, 6:] = close_on_object(vm, pos[i], quat[i], thumb[i - 1])
+    A[1:, 6:11] = np.clip(A[1:, 6:11] + rng.normal(0.0, H_NOISE, (n - 1, 5)), 0.0, 1.0)
     return A, T
 
 
@@ -121,6 +139,19 @@ def _agreement(ours: np.ndarray, ref: np.ndarray) -> dict:
                 both_fail=int(np.sum(~ours & ~ref)), only_ours=int(np.sum(ours & ~ref)), only_ref=int(np.sum(~ours & ref)))
 
 
+def _disagreements(c, m) -> list[dict]:
+    """Candidates whose verdicts differ: causes, largest displacement / turn, penetration on each backend."""
+    out = []
+    for i in np.flatnonzero(c.success != m.success):
+        out.append(dict(index=int(i), cause_c=c.causes[i], cause_mjx=m.causes[i],
+                        max_translation_c=float(np.nanmax(c.translation[i], initial=0.0)),
+                        max_translation_mjx=float(np.nanmax(m.translation[i], initial=0.0)),
+                        max_rotation_deg_c=float(np.degrees(np.nanmax(c.rotation[i], initial=0.0))),
+                        max_rotation_deg_mjx=float(np.degrees(np.nanmax(m.rotation[i], initial=0.0))),
+                        penetration_c=float(c.penetration[i]), penetration_mjx=float(m.penetration[i])))
+    return out
+
+
 def bench(obj, batches, mjx_max_batch, seed, nthread) -> tuple[list, dict]:
     A_all, T = candidates(obj, max(batches), seed)
     rows, loop = [], {}
@@ -131,10 +162,12 @@ def bench(obj, batches, mjx_max_batch, seed, nthread) -> tuple[list, dict]:
         row = dict(batch=b, c_cold_s=t_c_cold, c_warm_s=t_c, c_per_s=b / t_c, success_rate_c=c_warm.success_rate,
                    c_repeat_identical=bool(np.array_equal(c_cold.success, c_warm.success)))
         if b <= mjx_max_batch:
-            _, t_m_cold = _timed(lambda: verify_candidates(A, obj, T, backend="mjx"))
+            runner = mjx_runner(build_verify_model(obj, obj.mu, ProtocolSettings()))
+            _, t_m_cold = _timed(lambda: runner.compile(b))  # ahead of time: compile, or load from the cache
             m_warm, t_m = _timed(lambda: verify_candidates(A, obj, T, backend="mjx"))
             row.update(mjx_cold_s=t_m_cold, mjx_warm_s=t_m, mjx_per_s=b / t_m, success_rate_mjx=m_warm.success_rate,
-                       ratio_c_over_mjx=t_m / t_c, **_agreement(m_warm.success, c_warm.success))
+                       ratio_c_over_mjx=t_m / t_c, **_agreement(m_warm.success, c_warm.success),
+                       disagreements=_disagreements(c_warm, m_warm))
         rows.append(row)
         print(f"  batch {b}: done", flush=True)
         if b == min(batches):

@@ -49,9 +49,9 @@ class VerifyResult:
     success: (N,) bool. cause: (N,) int8 ``FailureCause`` codes.
     translation, rotation: (N, k) m / rad, the largest displacement and
     turn of the object over the hold checks of each pull direction (NaN
-    where the candidate was not simulated because of penetration; on
-    MuJoCo C a direction stops at the first check that breaks a threshold,
-    so its value is the one that broke it). penetration: (N,) m,
+    where the candidate was not simulated because of penetration; on both
+    backends a direction's maxima stop at the first check that breaks a
+    threshold, so its value is the one that broke it). penetration: (N,) m,
     deepest hand-object penetration at the grasp configuration.
     failed_direction: (N,) index of the first direction that broke a
     threshold (-1: none). seconds: wall time of the call.
@@ -79,7 +79,7 @@ class VerifyResult:
 
     def records(self) -> list[dict]:
         """One JSON-ready dict per candidate."""
-        names = DIRECTION_NAMES if len(self.translation[0:1].T) == len(DIRECTION_NAMES) else None
+        names = DIRECTION_NAMES if self.translation.shape[1] == len(DIRECTION_NAMES) else None
         out = []
         for i in range(len(self.success)):
             out.append({
@@ -104,6 +104,29 @@ def default_backend() -> str:
 @functools.lru_cache(maxsize=8)
 def _c_runner(vm: VerifyModel, nthread: int | None) -> CRunner:
     return CRunner(vm, nthread)
+
+
+def _run_c(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread):
+    """(depth (N,), translation (N, k), rotation (N, k)) on MuJoCo C; penetrating candidates are not simulated."""
+    settings, n, k = vm.settings, len(grasp_qpos), len(force_sim)
+    depth = penetration_depth(vm, grasp_qpos, mocap_pos, mocap_quat)
+    trans, rot = np.full((n, k), np.nan), np.full((n, k), np.nan)
+    sim = np.flatnonzero(depth <= settings.max_penetration)
+    if len(sim):
+        trans[sim], rot[sim] = _c_runner(vm, nthread).run(start_qpos[sim], mocap_pos[sim], mocap_quat[sim],
+                                                          tuple(s[sim] for s in schedule), settings, force_sim)
+    return depth, trans, rot
+
+
+def _run_mjx(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread):
+    """The same on MJX; every candidate is simulated (static shapes), penetrating ones reported as NaN."""
+    del nthread
+    runner = mjx_runner(vm)
+    depth = runner.penetration(grasp_qpos, mocap_pos, mocap_quat)
+    trans, rot = runner.run(start_qpos, mocap_pos, mocap_quat, schedule, vm.settings, force_sim)
+    deep = depth > vm.settings.max_penetration
+    trans[deep], rot[deep] = np.nan, np.nan
+    return depth, trans, rot
 
 
 def verify_candidates(actions, obj, object_pose, mu: float | None = None, backend: str = "auto",
@@ -131,23 +154,9 @@ def verify_candidates(actions, obj, object_pose, mu: float | None = None, backen
     schedule = hand_schedule(A[:, 6:], settings)
     force_world = np.asarray(settings.directions, float) * settings.force_accel * vm.mass  # (k, 3) N
     force_sim = force_world @ T_world_object[:3, :3]  # into the object frame: R^T f, row-wise
-    grasp_qpos = initial_qpos(vm, schedule[1])
-    start_qpos = initial_qpos(vm, schedule[0])
-    n, k = len(A), len(force_world)
-    trans, rot = np.full((n, k), np.nan), np.full((n, k), np.nan)
-    if backend == "c":
-        depth = penetration_depth(vm, grasp_qpos, mocap_pos, mocap_quat)
-        sim = np.flatnonzero(depth <= settings.max_penetration)
-        if len(sim):
-            runner = _c_runner(vm, nthread)
-            trans[sim], rot[sim] = runner.run(start_qpos[sim], mocap_pos[sim], mocap_quat[sim],
-                                              tuple(s[sim] for s in schedule), settings, force_sim)
-    else:
-        runner = mjx_runner(vm)
-        depth = runner.penetration(grasp_qpos, mocap_pos, mocap_quat)
-        trans, rot = runner.run(start_qpos, mocap_pos, mocap_quat, schedule, settings, force_sim)
-        trans[depth > settings.max_penetration] = np.nan
-        rot[depth > settings.max_penetration] = np.nan
+    grasp_qpos, start_qpos = initial_qpos(vm, schedule[1]), initial_qpos(vm, schedule[0])
+    run = _run_c if backend == "c" else _run_mjx
+    depth, trans, rot = run(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread)
     success, cause = verdict(trans, rot, depth, settings)
     return VerifyResult(success=success, cause=cause, translation=trans, rotation=rot, penetration=depth,
                         failed_direction=first_failed_direction(trans, rot, settings), backend=backend,

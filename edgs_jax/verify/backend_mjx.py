@@ -8,8 +8,18 @@ segments, then ``n_checks`` hold segments, each followed by a pose check.
 (MuJoCo C closes once per candidate and branches; the physics is the same.)
 
 The compiled functions are cached per verification model and batch size
-(``jax.jit`` keys on the shapes); the first call pays the compile.
-Penetration runs kinematics + collision in MJX on the same model.
+(``jax.jit`` keys on the shapes); the first call pays the compile
+(``MjxRunner.compile`` does it ahead of time). Penetration runs
+kinematics + collision in MJX on the same model (its float32 convex
+collision depth is within ~1e-5 m of MuJoCo C's, so a candidate right at
+the 1 cm threshold can flip). Reported maxima stop at the first check that
+breaks a threshold, as on MuJoCo C, although MJX keeps simulating it.
+
+Contact budget: MJX allocates every possible contact of every geom pair
+(56 for the hand against a one-part object) and solves for all of them;
+the model's numeric ``max_contact_points`` (``mjx_max_contacts``, 24)
+keeps the deepest ones, about 3x faster. MuJoCo C keeps all (at most ~11
+active in our grasps).
 
 MJX features used, all supported by mujoco-mjx 3.17: a mocap root body
 (MJX places the mocap body but not its children, so each environment's
@@ -101,6 +111,22 @@ class MjxRunner:
         return jnp.maximum(0.0, -jnp.min(dist))
 
     # -- host side ----------------------------------------------------------------------------
+
+    def compile(self, n_candidates: int, n_directions: int = 6) -> None:
+        """Compiles (or loads from the persistent cache) every function a batch of this size runs.
+
+        Ahead-of-time: nothing is simulated; the next ``run`` of that size
+        loads the programs from JAX's compilation cache (when enabled).
+        """
+        f32, nq, nu, nb = jnp.float32, self.vm.model.nq, self.vm.model.nu, n_candidates * n_directions
+        spec = lambda *shape: jax.ShapeDtypeStruct(shape, f32)  # noqa: E731
+        with _mjx_config():
+            self._depth.lower(spec(n_candidates, nq), spec(n_candidates, 3), spec(n_candidates, 4)).compile()
+            init = self._init.lower(spec(nb, nq), spec(nb, 3), spec(nb, 4))
+            init.compile()
+            d = jax.eval_shape(self._init, spec(nb, nq), spec(nb, 3), spec(nb, 4))
+            seg = self.vm.settings.check_every
+            self._segment.lower(d, spec(nb, seg, nu), spec(nb, 3)).compile()
 
     def penetration(self, qpos: np.ndarray, mocap_pos: np.ndarray, mocap_quat: np.ndarray) -> np.ndarray:
         """(N,) deepest hand-object penetration (m) at the given configurations, MJX collision."""

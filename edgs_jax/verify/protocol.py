@@ -37,6 +37,12 @@ MuJoCo C run the same physics:
   also uses kp 5).
 - Penetration is measured at the grasp configuration (DexGraspBench checks
   the pre-grasp keyframe before simulating and reports the grasp's).
+- Newton solver capped at 20 iterations / 20 line-search iterations
+  (MuJoCo's defaults 100 / 50) and tolerance 1e-6 (1e-8), for MJX's sake;
+  MuJoCo C's verdicts are unchanged by the caps (measured).
+- The hand's closing runs once per candidate and each direction starts
+  from its end state: the same as resetting and closing again, since the
+  closing has no external force and the physics is deterministic.
 """
 
 from __future__ import annotations
