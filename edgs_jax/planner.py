@@ -107,7 +107,9 @@ class GraspPlan:
     approach_index: first waypoint of the straight approach. motion_cost:
     (k,) rad. q_current: (6,). affordance: K_o. nominal: (6,) pose D;
     pivot: (3,) its grasp point in the hand frame (the sampling turns about it).
-    contacts: (k, 5, 3) world, contact_active (k, 5) of the top 3.
+    contacts, contact_normals: (N, 5, 3) world (inward normals),
+    contact_active: (N, 5), of every candidate (fingers little..index, thumb).
+    opposition, normal_balance: (N,) the contacts' descriptors (``kernels.intersection``).
     features, target: the DGCG inputs. timings: stage -> seconds.
     """
 
@@ -128,7 +130,10 @@ class GraspPlan:
     nominal: np.ndarray
     pivot: np.ndarray
     contacts: np.ndarray
+    contact_normals: np.ndarray
     contact_active: np.ndarray
+    opposition: np.ndarray
+    normal_balance: np.ndarray
     mu: float
     features: ObjectFeatures
     target: Target
@@ -365,8 +370,11 @@ def plan_grasp(
         affordance=k_o,
         nominal=nominal,
         pivot=pivot,
-        contacts=np.asarray(batch.closing.contact_pos)[top],
-        contact_active=np.asarray(batch.closing.contact_active)[top],
+        contacts=np.asarray(batch.closing.contact_pos),
+        contact_normals=np.asarray(batch.closing.contact_normal),
+        contact_active=np.asarray(batch.closing.contact_active),
+        opposition=np.asarray(batch.intersection.opposition),
+        normal_balance=np.asarray(batch.intersection.normal_balance),
         mu=mu,
         features=features,
         target=target,

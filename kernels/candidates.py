@@ -28,6 +28,7 @@ import jax.numpy as jnp
 
 from edgs_kernels.closing import Closing, PlacedField, close_hand
 from edgs_kernels.hand_points import HandPoints
+from edgs_kernels.intersection import Intersection, intersection_features
 from edgs_kernels.kinematic_tree import KinematicTree
 from edgs_kernels.quality import grasp_quality
 from edgs_kernels.wrench import contact_wrenches
@@ -43,6 +44,8 @@ class Candidate(NamedTuple):
     closing: the ``Closing`` of the fingers (contacts, penetrations).
     epsilon: () signed Ferrari-Canny epsilon (wrench units). force_closure: () bool.
     num_active: () int32 touching fingers. feasible: () bool (module docstring).
+    intersection: descriptors of the contacts (thumb opposition, normal
+    balance, spread; ``kernels.intersection``).
     """
 
     action: jax.Array
@@ -51,6 +54,7 @@ class Candidate(NamedTuple):
     force_closure: jax.Array
     num_active: jax.Array
     feasible: jax.Array
+    intersection: Intersection
 
 
 def evaluate_candidate(
@@ -93,7 +97,8 @@ def evaluate_candidate(
         & (num_active >= min_active)
     )
     action = jnp.concatenate([pose, closing.h.astype(pose.dtype)])
-    return Candidate(action, closing, epsilon, fc & feasible, num_active, feasible)
+    return Candidate(action, closing, epsilon, fc & feasible, num_active, feasible,
+                     intersection_features(closing, center))
 
 
 def affordance(candidate: Candidate, num_fingers: int = 5) -> jax.Array:
