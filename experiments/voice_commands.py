@@ -21,8 +21,9 @@ Systems (ablation, each adds to the one before): free n-gram recognition;
 the command grammar over the scene's names (pocketsphinx defaults, every
 attribute word on every object); attributes bound to the scene's objects;
 comfort noise (no digital silence); wider beams; a tighter grammar (no
-position adjectives: "the left mug"); Wiener denoising; British
-pronunciation variants; the confidence gate (= ``DEFAULT_CONFIG``). For the
+position adjectives: "the left mug"); Wiener denoising below an estimated
+18 dB SNR; the confidence gate (= ``DEFAULT_CONFIG``). Beside them, British
+pronunciation variants on top of "+denoise" (tried; not in the default). For the
 default system a rejected command is also said once more (same voice, a
 different speed and noise draw): accuracy after one repeat.
 
@@ -56,7 +57,7 @@ PLACES = {"on the left": "left", "on the right": "right", "in the middle": "midd
 RECOLOURS = ("red", "blue", "green", "yellow", "white", "black", "orange", "purple")
 OUT_OF_GRAMMAR = ("what time is it in london", "turn off the lights in the kitchen",
                   "the weather will be sunny tomorrow", "i think we should go home now")
-_BASE = dict(lw=6.5, beam=1e-48, wbeam=7e-29, comfort_noise_rms=0.0, denoise=False, british_variants=False,
+_BASE = dict(lw=6.5, beam=1e-48, wbeam=7e-29, comfort_noise_rms=0.0, denoise_below_db=None, british_variants=False,
              position_adjectives=True, min_confidence=0.0)
 _STEPS = [  # (system, what it adds), cumulative
     ("grammar", dict(bind=False)),
@@ -64,13 +65,13 @@ _STEPS = [  # (system, what it adds), cumulative
     ("+comfort", dict(comfort_noise_rms=DEFAULT_CONFIG.comfort_noise_rms)),
     ("+beams", dict(beam=DEFAULT_CONFIG.beam, wbeam=DEFAULT_CONFIG.wbeam)),
     ("+tight", dict(position_adjectives=DEFAULT_CONFIG.position_adjectives)),
-    ("+denoise", dict(denoise=DEFAULT_CONFIG.denoise)),
-    ("+variants", dict(british_variants=DEFAULT_CONFIG.british_variants)),
+    ("+denoise", dict(denoise_below_db=DEFAULT_CONFIG.denoise_below_db)),
     ("+gate", dict(min_confidence=DEFAULT_CONFIG.min_confidence)),
 ]
 SYSTEMS: dict = {"free": None}
 for _name, _add in _STEPS:
     SYSTEMS[_name] = dict(list(SYSTEMS.values())[-1] or _BASE, **_add)
+SYSTEMS["+denoise+variants"] = dict(SYSTEMS["+denoise"], british_variants=True)  # tried, not kept
 DEFAULT_SYSTEM = "+gate"  # == DEFAULT_CONFIG with the scene-bound vocabulary
 
 
@@ -145,7 +146,7 @@ def run_one(pcm: np.ndarray, item: dict, scene: list, system: str) -> dict:
     ok = ok and (item["position"] is None or item["position"] in cmd.positions)
     errs, nref = word_errors(item["text"], text)
     return dict(ok=ok, obj_ok=obj_ok, rejected=rejected, wrong=not rejected and not ok, errs=errs, nref=nref,
-                seconds=seconds, text=text)
+                seconds=seconds, text=text, ref=item["text"])
 
 
 def negatives(rng: np.random.Generator, scene: list, system: str, quick: bool) -> dict:
@@ -237,6 +238,9 @@ def run(n_commands: int, seed: int, systems: list[str], quick: bool) -> dict:
             results["systems"].setdefault(system, {})[cond] = _summary(rows)
             voices = {v: _summary([r for r in rows if r["voice"] == v]) for v in VOICES[: len(items)]}
             results["per_voice"].setdefault(system, {})[cond] = voices
+            if system == DEFAULT_SYSTEM:
+                keep = ("ref", "text", "voice", "ok", "rejected", "ok_repeat", "seconds")
+                results.setdefault("rows", {})[cond] = [{k: r[k] for k in keep} for r in rows]
             print(f"  {cond:12s} {system:10s} cmd {results['systems'][system][cond]['command_acc']:.3f} "
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     rng = np.random.default_rng(seed + 1)
@@ -248,19 +252,20 @@ def run(n_commands: int, seed: int, systems: list[str], quick: bool) -> dict:
 def print_tables(res: dict) -> None:
     conds = list(CONDITIONS)
     print("\nCommand recognition (command acc = object + colour/position said; rejected = 'please repeat')")
-    print(f"{'system':10s} {'condition':12s} {'WER':>6s} {'obj acc':>8s} {'cmd acc':>8s} {'goal':>6s} "
+    print(f"{'system':17s} {'condition':12s} {'WER':>6s} {'obj acc':>8s} {'cmd acc':>8s} {'goal':>6s} "
           f"{'reject':>7s} {'wrong':>6s} {'ms/utt':>7s}")
     for system, by in res["systems"].items():
         for c in conds:
             r = by[c]
             goal = f"{GOALS[c]:.2f}" if c in GOALS else "-"
-            print(f"{system:10s} {c:12s} {r['wer']:6.3f} {r['object_acc']:8.3f} {r['command_acc']:8.3f} {goal:>6s} "
+            print(f"{system:17s} {c:12s} {r['wer']:6.3f} {r['object_acc']:8.3f} {r['command_acc']:8.3f} {goal:>6s} "
                   f"{r['rejected']:7.3f} {r['wrong']:6.3f} {r['ms_per_utt']:7.0f}")
     for c in conds:
         r = res["systems"].get(DEFAULT_SYSTEM, {}).get(c, {})
         if "command_acc_after_repeat" in r:
-            print(f"{DEFAULT_SYSTEM:10s} {c:12s} command accuracy after one 'please repeat': {r['command_acc_after_repeat']:.3f}")
-    last = list(res["per_voice"])[-1]
+            print(f"{DEFAULT_SYSTEM:17s} {c:12s} command accuracy after one 'please repeat': "
+                  f"{r['command_acc_after_repeat']:.3f}")
+    last = DEFAULT_SYSTEM if DEFAULT_SYSTEM in res["per_voice"] else list(res["per_voice"])[-1]
     print(f"\nCommand accuracy per voice ({last})")
     voices = list(next(iter(res["per_voice"][last].values())))
     print(f"{'condition':12s} " + " ".join(f"{v:>9s}" for v in voices))
@@ -276,7 +281,7 @@ def print_tables(res: dict) -> None:
     print("\nNegative controls (babble, out-of-grammar): share rejected or resolved to no object")
     for system, r in res["negatives"].items():
         if r:
-            print(f"{system:10s} {r['rejected']:.2f} of {r['n']}")
+            print(f"{system:17s} {r['rejected']:.2f} of {r['n']}")
 
 
 def main(argv=None) -> dict:

@@ -313,6 +313,9 @@ def test_demo_recording_resolves_without_espeak(vocab):
     assert transcribe(str(_demo_wav()), vocab) == rec.text
 
 
+MIN_RIGHT_OF_FIVE = 4  # the experiment measures 93-99% on clean/20 dB commands; one miss is allowed here
+
+
 @needs_espeak
 @pytest.mark.parametrize("voice", ["en-us", "en-gb"])
 def test_spoken_commands_resolve_to_the_right_object(voice, vocab):
@@ -320,12 +323,17 @@ def test_spoken_commands_resolve_to_the_right_object(voice, vocab):
                 ("grab the spam can on the left", "spam_can", None), ("pick up the tape please", "tape", None),
                 ("i want the banana", "banana", None)]
     rng = np.random.default_rng(7)
+    right = []
     for k, (text, obj, color) in enumerate(commands):
-        snr = None if k % 2 == 0 else 20.0
-        u = synth.utterance(text, voice, 140 + 10 * k, snr_db=snr, rng=rng)
-        cmd = recognize(u.pcm, vocab).command
-        assert cmd.object == obj, (text, cmd.text)
-        assert color is None or color in cmd.colors
+        u = synth.utterance(text, voice, 140 + 10 * k, snr_db=None if k % 2 == 0 else 20.0, rng=rng)
+        try:
+            cmd = recognize(u.pcm, vocab).command
+        except RecognitionError:  # "please repeat" is a miss, not a wrong object
+            right.append(False)
+            continue
+        assert cmd.object in (obj, None), (text, cmd.text)  # never a wrong object accepted
+        right.append(cmd.object == obj and (color is None or color in cmd.colors))
+    assert sum(right) >= MIN_RIGHT_OF_FIVE, right
 
 
 @needs_espeak

@@ -6,11 +6,12 @@ free (n-gram) recogniser. Pipeline of :func:`recognize`:
 
 1. capture: the adaptive energy detector cuts out the utterance
    (:mod:`edgs_jax.voice.capture`); silence raises ``NoSpeechError``;
-2. front end: Wiener noise suppression (noise power from all the audio),
-   then faint comfort noise so that digital silence never reaches the
-   decoder (its features degenerate on exact zeros);
+2. front end: Wiener noise suppression when the segment's estimated SNR is
+   low (noise power from all the audio), then faint comfort noise so that
+   digital silence never reaches the decoder (its features degenerate on
+   exact zeros);
 3. grammar decode (FSG search, wide beams) with pronunciations for words the
-   bundled dictionary lacks and British (non-rhotic) variants;
+   bundled dictionary lacks (British variants optional);
 4. confidence: a log-likelihood ratio per frame of the best parse against a
    free phone loop decoded on the same audio, through a sigmoid; below
    ``min_confidence`` -> ``RecognitionError`` ("please repeat"). Free
@@ -36,7 +37,7 @@ import numpy as np
 from edgs_jax.errors import InputError, RecognitionError
 from edgs_jax.voice import enhance, lexicon
 from edgs_jax.voice.audio import SAMPLE_RATE_HZ, load_asr_audio
-from edgs_jax.voice.capture import Capture, CaptureParams, capture_pcm
+from edgs_jax.voice.capture import Capture, CaptureParams, capture_pcm, frame_energies
 from edgs_jax.voice.grammar import build_jsgf, grammar_words
 from edgs_jax.voice.resolve import Command, resolve_command
 from edgs_jax.voice.vocabulary import Vocabulary
@@ -53,8 +54,11 @@ class AsrConfig:
     beam, wbeam: pocketsphinx path and word beams (wider than its defaults 1e-48 and 7e-29:
         noisy speech otherwise often ends with no complete parse).
     comfort_noise_rms: white noise (int16 LSB rms) added before decoding (seeded, deterministic).
-    denoise: Wiener noise suppression of the segment.
-    british_variants: add non-rhotic pronunciation variants of the grammar's words.
+    denoise_below_db: Wiener noise suppression of the segment when its estimated SNR (dB, speech-
+        band energy of the segment over the noise floor) is below this; None never, inf always.
+        Measured: it helps at 10 dB and hurts at 20 dB, so it is switched by the estimate.
+    british_variants: add Southern British pronunciation variants of the grammar's words
+        (measured on espeak-ng voices: no gain, slightly worse on held-out commands; off).
     position_adjectives: the grammar also allows "the left mug" (besides "the mug on the left").
     llr_center, llr_width: confidence = sigmoid((llr - llr_center) / llr_width), llr the
         best parse's path score minus a free phone loop's, per frame (log_1.0001 units of
@@ -71,8 +75,8 @@ class AsrConfig:
     beam: float = 1e-80
     wbeam: float = 1e-50
     comfort_noise_rms: float = 10.0
-    denoise: bool = True
-    british_variants: bool = True
+    denoise_below_db: float | None = 18.0
+    british_variants: bool = False
     position_adjectives: bool = False
     llr_center: float = -12.0
     llr_width: float = 2.0
@@ -107,7 +111,7 @@ class Recognition:
     text: the recognised command. confidence: in [0, 1]. nbest: the best parse first, then
     distinct lattice alternatives if asked for. command: the parse of ``text`` (None without
     vocabulary). capture: the captured segment (None if capture was off). source: "grammar"
-    or "free". timings: seconds per stage ("capture", "frontend", "decode", "nbest",
+    or "free". snr_db: the segment's estimated SNR (decides the denoising). timings: seconds per stage ("capture", "frontend", "decode", "nbest",
     "phone_loop", "total").
     """
 
@@ -117,6 +121,7 @@ class Recognition:
     command: Command | None
     capture: Capture | None
     source: str
+    snr_db: float = math.nan
     timings: dict = field(default_factory=dict)
 
 
@@ -233,6 +238,14 @@ def _as_pcm(audio) -> np.ndarray:
     return pcm
 
 
+def estimate_snr_db(pcm: np.ndarray, seg: np.ndarray, cap: Capture | None = None) -> float:
+    """Segment SNR estimate, dB: mean speech-band frame energy of ``seg`` over the noise floor
+    (the capture's, else the 10th percentile of ``pcm``'s frame energies); 100 dB at most."""
+    floor = cap.noise_floor if cap is not None else float(np.percentile(frame_energies(pcm), 10.0))
+    energy = float(np.mean(frame_energies(seg)))
+    return float(min(100.0, 10.0 * np.log10(max(energy, 1e-12) / max(floor, energy * 1e-10, 1e-14))))
+
+
 def _comfort(pcm: np.ndarray, rms: float) -> np.ndarray:
     if rms <= 0:
         return pcm
@@ -261,10 +274,7 @@ def recognize(
     pcm = _as_pcm(audio)
     cap = audio if isinstance(audio, Capture) else capture_pcm(pcm, capture_params) if capture else None
     timings = {"capture": time.perf_counter() - t0}
-    seg = cap.pcm if cap is not None else pcm
-    if config.denoise:
-        seg = enhance.denoise(seg, enhance.noise_psd(pcm))
-    seg = _comfort(seg, config.comfort_noise_rms)
+    seg, snr_db = _front_end(pcm, cap, config)
     timings["frontend"] = time.perf_counter() - t0 - timings["capture"]
     engine = _engine(config)
     t1 = time.perf_counter()
@@ -289,13 +299,23 @@ def recognize(
     timings["phone_loop"] = time.perf_counter() - t3
     conf = config.confidence(score - phone_score, frames) if text else 0.0
     command = resolve_command(text, vocabulary) if vocabulary is not None else None
-    return _finish(config, text, conf, tuple(hyps), command, cap, source, timings, t0, gate=vocabulary is not None)
+    return _finish(config, text, conf, tuple(hyps), command, cap, source, snr_db, timings, t0,
+                   gate=vocabulary is not None)
 
 
-def _finish(config, text, conf, nbest, command, cap, source, timings, t0, gate: bool) -> Recognition:
+def _front_end(pcm: np.ndarray, cap: Capture | None, config: AsrConfig) -> tuple[np.ndarray, float]:
+    """The segment the decoder hears (denoised if its SNR is low, comfort noise) and its SNR estimate."""
+    seg = cap.pcm if cap is not None else pcm
+    snr_db = estimate_snr_db(pcm, seg, cap)
+    if config.denoise_below_db is not None and snr_db < config.denoise_below_db:
+        seg = enhance.denoise(seg, enhance.noise_psd(pcm))
+    return _comfort(seg, config.comfort_noise_rms), snr_db
+
+
+def _finish(config, text, conf, nbest, command, cap, source, snr_db, timings, t0, gate: bool) -> Recognition:
     timings["total"] = time.perf_counter() - t0
     result = Recognition(text=text, confidence=conf, nbest=nbest, command=command, capture=cap,
-                         source=source, timings=timings)
+                         source=source, snr_db=snr_db, timings=timings)
     if gate and conf < config.min_confidence:
         heard = f"heard {text!r}" if text else "heard nothing the grammar accepts"
         raise RecognitionError(

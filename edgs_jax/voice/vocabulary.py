@@ -120,7 +120,8 @@ class Vocabulary:
 
     @classmethod
     def from_names(cls, names: Iterable[str], **kwargs) -> "Vocabulary":
-        """Vocabulary of the named objects; synonyms from ``edgs_jax.objects`` for names it knows."""
+        """Vocabulary of the named objects; synonyms from ``edgs_jax.objects`` for names it knows
+        (``objects.get`` builds and caches each object's mesh on first use, ~40 ms each)."""
         names = list(names)
         if not names:
             raise InputError("Vocabulary.from_names needs at least one object name")
