@@ -1,0 +1,529 @@
+"""One grasp request, stage by stage: hear -> ground -> plan (-> verify) -> execute.
+
+    from edgs_jax.pipeline import make_sim_robot, run_request
+    robot = make_sim_robot(scene)                             # the UR5 + hand in a table scene
+    result = run_request(robot=robot, text="give me the red mug")
+    result.status, result.plan.action, result.execution.success
+
+The stages, each one function of this module and timed in ``result.timings``:
+
+    voice    hear(text | audio | microphone, vocabulary)     -> Heard: T_orig, confidence
+    rere     ground(T_orig, observation, segmenter)          -> EnrichResult: T_final, mask, mu | a question
+    plan     plan_request(observation, mask, ...)            -> GraspPlan (DGCG + DGR)
+    verify   sim_verifier(robot, target)                     -> the planner's verifier (simulation in the loop)
+    execute  execute_in_sim(robot, plan, target)             -> ExecutionRecord (judged)
+             execute_on_robot(robot, plan, T_world_base)     -> RobotExecution (any ``Robot``: real drivers)
+
+The observation is the caller's (a camera frame) or, given a ``SimRobot``,
+rendered from the robot's own scene, so the plan is executed in the world it
+was made from. Outcomes are statuses, not exceptions (``STATUSES``): a
+clarification question, speech not understood, no force-closure grasp, out
+of reach, a failed execution. Bad input still raises ``InputError``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from edgs_jax.drivers.interface import Robot
+from edgs_jax.drivers.ur import SafetyEnvelope, ur5_fk_frames
+from edgs_jax.errors import (
+    InputError,
+    NoGraspError,
+    NoSpeechError,
+    RecognitionError,
+    SafetyEnvelopeError,
+    UnreachableError,
+)
+from edgs_jax.perception.camera import Observation
+from edgs_jax.planner import GraspPlan, PlannerConfig, plan_grasp
+from edgs_jax.scene import Scene
+from edgs_jax.sim import ExecutionRecord, SimRobot, execute_grasp, joint_path
+from edgs_jax.verify.protocol import BEND_DOFS
+
+# The arm's safety envelope in simulation: the driver's, with the hand box cut to the palm
+# (the fingers' table clearance is the planner's closing kernel's job, at the same tolerance).
+PALM_BOX = ((-0.028, -0.041, 0.0), (0.028, 0.041, 0.128))
+MAX_JOINT_SPEED = 1.0  # rad/s peak of the timed transfer (well under the UR5's 3.14)
+APPROACH_TIME = 1.5  # s for the final straight approach
+TRANSFER_TIME = 2.0  # s, shortest transfer to the pre-grasp
+TARGET_BOX_PADDING = 0.005  # m around an object's box when matching a mask to the scene's objects
+MIN_TARGET_SHARE = 0.5  # share of the mask's points that must lie on the matched object
+STATUSES = ("success", "executed", "planned", "clarification", "not_understood", "no_grasp", "unreachable",
+            "execution_failed")
+
+Progress = Callable[[str, str], None]  # progress(stage, text)
+
+
+def _quiet(stage: str, text: str) -> None:
+    del stage, text
+
+
+# ----------------------------------------------------------------------------- voice
+
+
+@dataclass(frozen=True)
+class Heard:
+    """The request as text (T_orig): typed (``source`` "text") or recognised ("speech", with confidence)."""
+
+    text: str
+    source: str
+    confidence: float | None = None
+    audio: str | None = None
+    speech_s: tuple[float, float] | None = None  # detected onset, offset in the audio
+    timings: dict = field(default_factory=dict)
+
+
+def hear(text: str | None = None, audio=None, vocabulary=None, microphone_s: float | None = None) -> Heard:
+    """T_orig from ``text``, a WAV file ``audio`` or the microphone (listening ``microphone_s`` s).
+
+    vocabulary: the scene's ``voice.Vocabulary`` (the recogniser's grammar);
+    None: free recognition. Raises NoSpeechError, RecognitionError ("please
+    repeat"), AudioDeviceError (no microphone), InputError (not a WAV).
+    """
+    given = [x is not None for x in (text, audio, microphone_s)]
+    if sum(given) != 1:
+        raise InputError("give exactly one request: text, an audio file or microphone seconds")
+    if text is not None:
+        if not str(text).strip():
+            raise InputError("the request text is empty; say which object to grasp")
+        return Heard(text=str(text).strip(), source="text")
+    from edgs_jax import voice
+
+    t0 = time.perf_counter()
+    source = voice.capture_microphone(microphone_s) if microphone_s is not None else audio
+    rec = voice.recognize(source, vocabulary)
+    cap = rec.capture
+    timings = dict(rec.timings, total=time.perf_counter() - t0)
+    return Heard(text=rec.text, source="speech", confidence=float(rec.confidence),
+                 audio=None if audio is None else str(audio),
+                 speech_s=None if cap is None else (float(cap.start_s), float(cap.stop_s)), timings=timings)
+
+
+# ----------------------------------------------------------------------------- RERE
+
+
+def ground(text: str, observation: Observation, segmenter=None):
+    """RERE: ``rere.enrich`` of T_orig on the observation -> ``EnrichResult`` (T_final, mask, mu or a question).
+
+    segmenter: class-agnostic ``InstanceSegmenter`` (default
+    ``GeometricSegmenter``; ``OracleSegmenter`` reads rendered ground truth).
+    """
+    from edgs_jax.rere import enrich
+
+    return enrich(text, observation, segmenter=segmenter)
+
+
+# ----------------------------------------------------------------------------- planning
+
+
+def sim_envelope(T_world_base: np.ndarray, max_penetration: float) -> SafetyEnvelope:
+    """The simulated arm's ``SafetyEnvelope``: palm-only hand box, table limit at -max_penetration."""
+    return SafetyEnvelope(T_world_base=tuple(map(tuple, np.asarray(T_world_base, float))), hand_box=PALM_BOX,
+                          min_height=-max_penetration)
+
+
+def make_sim_robot(scene: Scene, max_penetration: float = PlannerConfig().max_penetration, **kwargs) -> SimRobot:
+    """``SimRobot(scene)`` with the simulation envelope (``sim_envelope``) the planner's trajectories pass."""
+    robot = SimRobot(scene, **kwargs)
+    robot.envelope = sim_envelope(robot.T_world_base, max_penetration)
+    return robot
+
+
+def plan_request(observation: Observation, mask, *, mu=None, material=None, q_current=None, T_world_base=None,
+                 config: PlannerConfig = PlannerConfig(), seed: int = 0, verifier=None) -> GraspPlan:
+    """``plan_grasp`` on an observation's depth image and camera (see ``edgs_jax.planner.plan_grasp``)."""
+    return plan_grasp(observation.depth, observation.K, observation.T_world_camera, mask, mu=mu, material=material,
+                      q_current=q_current, T_world_base=T_world_base, config=config, seed=seed, verifier=verifier)
+
+
+def scene_target(robot: SimRobot, observation: Observation, mask) -> int:
+    """Index of the scene object the target mask lies on (for judging an execution).
+
+    The mask's pixels are lifted to the world with the observation's depth
+    and camera, and counted inside each object's box (its mesh bounds in its
+    own frame, padded ``TARGET_BOX_PADDING``) at its current pose; the object
+    holding most of them wins. InputError when no object holds at least
+    ``MIN_TARGET_SHARE`` of them (the images do not show this scene).
+    """
+    mask = np.asarray(mask, bool)
+    if mask.shape != observation.shape:
+        raise InputError(f"mask must be (H, W) = {observation.shape}, got {mask.shape}")
+    points = observation.points_world()[mask & (observation.depth > 0)]
+    if not len(points):
+        raise InputError("the target mask covers no pixel with depth")
+    poses = robot.object_poses()
+    counts = []
+    for obj, pose in zip(robot.built.objects, poses):
+        R = _quat_mat(pose[3:])
+        local = (points - pose[:3]) @ R  # world -> object frame
+        lo, hi = np.asarray(obj.mesh.bounds, float) + [[-TARGET_BOX_PADDING], [TARGET_BOX_PADDING]]
+        counts.append(int(np.all((local >= lo) & (local <= hi), axis=1).sum()))
+    if not counts:
+        raise InputError("the scene holds no objects to execute a grasp on")
+    best = int(np.argmax(counts))
+    if counts[best] < MIN_TARGET_SHARE * len(points):
+        name = robot.built.scene.objects[best].name
+        raise InputError(f"the target mask matches no object of the scene: at most {counts[best]} of its "
+                         f"{len(points)} points lie on one ({name}); do the images show this scene?")
+    return best
+
+
+def _quat_mat(q) -> np.ndarray:
+    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+@dataclass
+class VerifierLog:
+    """What a ``sim_verifier`` did: one ``VerifyResult`` per call, and the seconds spent."""
+
+    results: list = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def sim_verifier(robot: SimRobot, target: int, log: VerifierLog | None = None, backend: str = "auto"):
+    """The planner's ``verifier``: actions (k, 12) -> success (k,) by ``verify_candidates`` on the target
+    object at its current pose in the robot's scene (its own friction); calls are kept in ``log``."""
+    from edgs_jax.verify import verify_candidates
+
+    obj, pose = robot.built.objects[target], robot.object_poses()[target].copy()
+
+    def verify(actions):
+        t0 = time.perf_counter()
+        result = verify_candidates(actions, obj, pose, backend=backend)
+        if log is not None:
+            log.results.append(result)
+            log.seconds += time.perf_counter() - t0
+        return result.success
+
+    return verify
+
+
+# ----------------------------------------------------------------------------- execution
+
+
+def time_path(waypoints: np.ndarray, approach_index: int, period: float) -> np.ndarray:
+    """Timed joint trajectory (T, 6) at spacing ``period``: the transfer to the pre-grasp, then the approach.
+
+    Each leg rests at both ends (cosine time scaling along the waypoints),
+    takes at least ``TRANSFER_TIME`` / ``APPROACH_TIME`` s and peaks near
+    ``MAX_JOINT_SPEED``.
+    """
+    transfer, approach = waypoints[: approach_index], waypoints[approach_index - 1:]
+    legs = []
+    for path, minimum in ((transfer, TRANSFER_TIME), (approach, APPROACH_TIME)):
+        travel = np.abs(np.diff(path, axis=0)).sum(axis=0).max()
+        duration = max(minimum, 0.5 * np.pi * travel / MAX_JOINT_SPEED)
+        u = np.linspace(0.0, 1.0, max(2, int(round(duration / period)) + 1))
+        s = (0.5 - 0.5 * np.cos(np.pi * u)) * (len(path) - 1)
+        lo = np.minimum(np.floor(s).astype(int), len(path) - 2)
+        frac = (s - lo)[:, None]
+        legs.append(path[lo] * (1 - frac) + path[lo + 1] * frac)
+    return np.vstack([legs[0], legs[1][1:]])
+
+
+class SimTrace:
+    """A ``SimRobot.on_step`` monitor: body poses every ``every_s`` simulated seconds (for the recording),
+    and ``progress("execute", ...)`` once per simulated second."""
+
+    def __init__(self, every_s: float = 0.02, progress: Progress | None = None):
+        self.every_s, self.progress = every_s, progress or _quiet
+        self.times, self.xpos, self.xquat = [], [], []
+        self._next, self._next_report = -np.inf, 1.0
+
+    def __call__(self, robot: SimRobot) -> None:
+        t = robot.time
+        if t >= self._next:
+            self.times.append(t)
+            self.xpos.append(robot.data.xpos.copy())
+            self.xquat.append(robot.data.xquat.copy())
+            self._next = t + self.every_s - 1e-9
+        if t >= self._next_report:
+            self.progress("execute", f"{t:.0f} s simulated")
+            self._next_report += 1.0
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(times (T,), xpos (T, nbody, 3), xquat (T, nbody, 4)) relative to the first sample."""
+        t = np.asarray(self.times)
+        return t - (t[0] if len(t) else 0.0), np.asarray(self.xpos), np.asarray(self.xquat)
+
+
+def execute_in_sim(robot: SimRobot, plan: GraspPlan, target: int, trace: SimTrace | None = None) -> ExecutionRecord:
+    """The plan on the simulated robot: timed path, pre-shape, approach, close + squeeze, lift 10 cm, hold 2 s.
+
+    target: index of the grasped object in the robot's scene (the verdict's).
+    Raises SafetyEnvelopeError when the timed path leaves the arm's envelope
+    (nothing moves).
+    """
+    trajectory = time_path(plan.trajectory, plan.approach_index, robot.control_period)
+    trajectory[0] = robot.joint_positions()
+    if trace is not None:
+        robot.on_step.append(trace)
+    try:
+        return execute_grasp(robot, trajectory, robot.control_period, plan.action[6:], target=target)
+    finally:
+        if trace is not None:
+            robot.on_step.remove(trace)
+
+
+@dataclass(frozen=True)
+class RobotExecution:
+    """What ``execute_on_robot`` did on a ``Robot`` (no judge: a real robot has no ground truth).
+
+    lifted: the lift ran. h: (6,) the hand's positions after the hold;
+    force: (6,) N. seconds: wall time.
+    """
+
+    lifted: bool
+    h: np.ndarray
+    force: np.ndarray
+    seconds: float
+
+
+def execute_on_robot(robot: Robot, plan: GraspPlan, T_world_base, period: float, lift: float = 0.10,
+                     squeeze: float = 0.1, pregrasp_margin: float = 0.2, lift_time: float = 1.0,
+                     hold_s: float = 2.0) -> RobotExecution:
+    """The plan on any ``Robot`` (``RealRobot``, or a ``SimRobot`` as a stand-in) with the steps of
+    ``execute_grasp``: pre-shape (bending DOFs opened ``pregrasp_margin``), the timed path at ``period``
+    (the arm's controller period), close to h then h + ``squeeze``, lift ``lift`` m straight up (IK
+    from the arm's joints), hold ``hold_s``. Every command goes through the drivers' own checks.
+    """
+    import jax.numpy as jnp
+
+    from edgs_kernels.ur5 import ur5_ik_nearest
+
+    t0 = time.perf_counter()
+    h = np.asarray(plan.action[6:], float)
+    pre, sq = h.copy(), h.copy()
+    pre[BEND_DOFS] = np.clip(h[BEND_DOFS] - pregrasp_margin, 0.0, 1.0)
+    sq[BEND_DOFS] = np.clip(h[BEND_DOFS] + squeeze, 0.0, 1.0)
+    robot.set_hand(pre)
+    robot.wait_until_settled()
+    trajectory = time_path(plan.trajectory, plan.approach_index, period)
+    trajectory[0] = robot.joint_positions()
+    robot.follow_trajectory(trajectory, period)
+    for command in (h, sq):
+        robot.set_hand(command)
+        robot.wait_until_settled()
+    q0 = robot.joint_positions()
+    T_base = np.asarray(T_world_base, float)
+    T_world_flange = T_base @ ur5_fk_frames(q0)[-1]
+    T_world_flange[2, 3] += lift
+    q1, ok = ur5_ik_nearest(jnp.asarray(np.linalg.solve(T_base, T_world_flange)), jnp.asarray(q0))
+    if not bool(ok):
+        raise UnreachableError(f"the lifted pose {lift} m above the grasp is out of the UR5's reach")
+    robot.follow_trajectory(joint_path(np.stack([q0, np.asarray(q1, float)]), lift_time, period), period)
+    _hold(robot, hold_s)
+    state = robot.hand_state()
+    return RobotExecution(lifted=True, h=np.asarray(state.h), force=np.asarray(state.force),
+                          seconds=time.perf_counter() - t0)
+
+
+def _hold(robot: Robot, seconds: float) -> None:
+    if isinstance(robot, SimRobot):
+        robot.step(seconds)
+    else:
+        time.sleep(seconds)
+
+
+# ----------------------------------------------------------------------------- the whole request
+
+
+@dataclass(eq=False)
+class RequestResult:
+    """Everything one ``run_request`` produced; stages that did not run are None.
+
+    status: one of ``STATUSES``; message: the question, the failure or "".
+    heard: T_orig. enrichment: RERE's ``EnrichResult``. mask: (H, W) bool
+    target mask planned on. mu, material: the friction used and its source
+    class. plan: ``GraspPlan``. verification: ``VerifierLog`` (with
+    ``verify``). target: scene object index (simulation). execution:
+    ``ExecutionRecord`` (simulation) or ``RobotExecution``. trace: body
+    poses of the simulated execution (``record_sim``). timings: stage ->
+    seconds ("render", "voice", "rere", "plan", "verify", "execute",
+    "total"). error: the exception behind a failed status, if any.
+    """
+
+    status: str
+    message: str
+    observation: Observation | None
+    heard: Heard | None = None
+    enrichment: object | None = None
+    mask: np.ndarray | None = None
+    mu: float | None = None
+    material: str | None = None
+    plan: GraspPlan | None = None
+    verification: VerifierLog | None = None
+    target: int | None = None
+    execution: ExecutionRecord | RobotExecution | None = None
+    trace: SimTrace | None = None
+    timings: dict = field(default_factory=dict)
+    error: Exception | None = None
+
+    @property
+    def ok(self) -> bool:
+        """The request reached its goal: planned (no execution asked), executed, or succeeded in simulation."""
+        return self.status in ("success", "executed", "planned")
+
+
+class _Stages:
+    """Timing of the stages of one request (``timings`` is the result's)."""
+
+    def __init__(self, timings: dict, progress: Progress):
+        self.timings, self.progress = timings, progress
+        self._start = time.perf_counter()
+
+    def start(self, stage: str, text: str) -> float:
+        self.progress(stage, text)
+        return time.perf_counter()
+
+    def done(self, stage: str, t0: float, minus: float = 0.0) -> None:
+        self.timings[stage] = self.timings.get(stage, 0.0) + time.perf_counter() - t0 - minus
+
+    def finish(self) -> None:
+        self.timings["total"] = time.perf_counter() - self._start
+
+
+def _outcome(result: RequestResult, status: str, message: str, error: Exception | None = None) -> RequestResult:
+    result.status, result.message, result.error = status, message, error
+    return result
+
+
+def _control_period(robot: Robot) -> float:
+    period = getattr(robot, "control_period", None) or getattr(getattr(robot, "arm", None), "control_period", None)
+    if not period:
+        raise InputError(f"{type(robot).__name__} has no control_period (nor an arm with one)")
+    return float(period)
+
+
+def _resolve_friction(result: RequestResult, mu, material) -> None:
+    """mu: given > the given material's > RERE's (already in ``result``) > the planner's default."""
+    from edgs_jax.planner import DEFAULT_MU
+    from edgs_jax.rere import material_mu
+
+    if mu is not None:
+        result.mu, result.material = float(mu), None
+    elif material is not None:
+        result.mu, result.material = material_mu(material), material
+    elif result.mu is None:
+        result.mu = DEFAULT_MU
+
+
+def run_request(observation: Observation | None = None, *, text: str | None = None, audio=None,
+                microphone_s: float | None = None, mask=None, robot: Robot | None = None, target: int | None = None,
+                vocabulary=None, segmenter=None, mu: float | None = None, material: str | None = None,
+                q_current=None, T_world_base=None, config: PlannerConfig = PlannerConfig(), seed: int = 0,
+                verify: bool = False, execute: bool = True, record_sim: bool = False,
+                progress: Progress | None = None) -> RequestResult:
+    """A grasp request end to end (see the module docstring); returns a ``RequestResult``.
+
+    observation: the RGB-D frame; None renders one from ``robot`` (a
+    ``SimRobot``). text / audio / microphone_s: the request (one of them),
+    heard with ``vocabulary``. mask: (H, W) bool target mask: skips RERE.
+    robot: a ``SimRobot`` (plans from its joints and base, executes in its
+    scene and judges the grasp) or any other ``Robot`` (executes with
+    ``execute_on_robot``; give ``T_world_base``). target: the scene object
+    to judge (default: the one the mask lies on, ``scene_target``).
+    segmenter: RERE's instance segmenter. mu / material: override the
+    friction RERE read from the target's material class. verify: check the
+    ranked candidates in simulation before the top 3 are taken (needs a
+    ``SimRobot``). execute: run the plan on ``robot``. record_sim: keep
+    the simulated body poses (``result.trace``). progress: callable
+    (stage, text) told when each stage starts.
+    """
+    stages = _Stages({}, progress or _quiet)
+    sim = isinstance(robot, SimRobot)
+    if observation is None:
+        if not sim:
+            raise InputError("give an observation (an RGB-D frame), or a SimRobot to render one from its scene")
+        t0 = stages.start("render", "rendering the camera of the robot's scene")
+        observation = robot.render()
+        stages.done("render", t0)
+    if not isinstance(observation, Observation):
+        raise InputError(f"observation must be an edgs_jax Observation, got {type(observation).__name__}")
+    if verify and not sim:
+        raise InputError("verification simulates the target object's model: it needs a SimRobot (a scene)")
+    result = RequestResult(status="planned", message="", observation=observation, timings=stages.timings)
+    asked = any(x is not None for x in (text, audio, microphone_s))
+    if mask is None and not asked:
+        raise InputError("give a request (text, audio or microphone) or a target mask")
+    try:
+        if asked:
+            t0 = stages.start("voice", "listening" if text is None else "reading the request")
+            result.heard = hear(text, audio, vocabulary, microphone_s)
+            stages.done("voice", t0)
+            stages.progress("voice", f"T_orig: {result.heard.text!r}")
+    except (NoSpeechError, RecognitionError) as exc:
+        stages.finish()
+        return _outcome(result, "not_understood", str(exc), exc)
+    if mask is None:
+        t0 = stages.start("rere", f"grounding {result.heard.text!r}")
+        result.enrichment = e = ground(result.heard.text, observation, segmenter)
+        stages.done("rere", t0)
+        stages.progress("rere", f"T_final: {e.enriched!r}" if e.question is None else f"question: {e.question}")
+        if e.question is not None:
+            stages.finish()
+            return _outcome(result, "clarification", e.question)
+        mask, result.material, result.mu = e.mask, e.material, e.mu
+    result.mask = np.asarray(mask)
+    _resolve_friction(result, mu, material)
+    _plan_stage(result, stages, robot, target, q_current, T_world_base, config, seed, verify, execute)
+    if result.plan is not None and execute and robot is not None:
+        _execute_stage(result, stages, robot, T_world_base, record_sim)
+    stages.finish()
+    return result
+
+
+def _plan_stage(result, stages, robot, target, q_current, T_world_base, config, seed, verify, execute) -> None:
+    from edgs_jax.planner import default_base_pose
+
+    sim = isinstance(robot, SimRobot)
+    if robot is not None and q_current is None:
+        q_current = robot.joint_positions()
+    if T_world_base is None:
+        T_world_base = robot.T_world_base if sim else default_base_pose()
+    if sim and (target is not None or execute or verify):
+        result.target = scene_target(robot, result.observation, result.mask) if target is None else int(target)
+    verifier = None
+    if verify:
+        result.verification = VerifierLog()
+        verifier = sim_verifier(robot, result.target, result.verification)
+    t0 = stages.start("plan", f"DGCG + DGR, {config.num_candidates} candidates")
+    try:
+        result.plan = plan_request(result.observation, result.mask, mu=result.mu, q_current=q_current,
+                                   T_world_base=T_world_base, config=config, seed=seed, verifier=verifier)
+    except NoGraspError as exc:
+        _outcome(result, "no_grasp", str(exc), exc)
+    except UnreachableError as exc:
+        _outcome(result, "unreachable", str(exc), exc)
+    verify_s = result.verification.seconds if result.verification is not None else 0.0
+    stages.done("plan", t0, minus=verify_s)
+    if verify:
+        stages.timings["verify"] = verify_s
+
+
+def _execute_stage(result, stages, robot, T_world_base, record_sim) -> None:
+    sim = isinstance(robot, SimRobot)
+    t0 = stages.start("execute", "simulated execution" if sim else f"executing on {type(robot).__name__}")
+    try:
+        if sim:
+            result.trace = SimTrace(progress=stages.progress) if record_sim else None
+            result.execution = rec = execute_in_sim(robot, result.plan, result.target, result.trace)
+            _outcome(result, "success" if rec.success else "execution_failed", rec.cause)
+        else:
+            if T_world_base is None:
+                raise InputError("executing on a real robot needs T_world_base (the arm's base in the world)")
+            result.execution = execute_on_robot(robot, result.plan, T_world_base, _control_period(robot))
+            _outcome(result, "executed", "")
+    except SafetyEnvelopeError as exc:
+        _outcome(result, "execution_failed", f"safety: {exc}", exc)
+    except UnreachableError as exc:
+        _outcome(result, "execution_failed", f"ik: {exc}", exc)
+    stages.done("execute", t0)
