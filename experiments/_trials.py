@@ -32,9 +32,9 @@ import numpy as np  # noqa: E402
 from edgs_jax import objects  # noqa: E402
 from edgs_jax.demo import upright  # noqa: E402,F401  (an object standing upright at (x, y), yaw)
 from edgs_jax.errors import EdgsError  # noqa: E402
-from edgs_jax.pipeline import APPROACH_TIME, MAX_JOINT_SPEED, PALM_BOX, make_sim_robot, run_request  # noqa: E402,F401
-from edgs_jax.pipeline import sim_envelope as envelope  # noqa: E402,F401
-from edgs_jax.pipeline import time_path  # noqa: E402,F401
+from edgs_jax.execution import APPROACH_TIME, MAX_JOINT_SPEED, PALM_BOX, make_sim_robot, time_path  # noqa: E402,F401
+from edgs_jax.execution import sim_envelope as envelope  # noqa: E402,F401
+from edgs_jax.pipeline import run_request  # noqa: E402
 from edgs_jax.planner import PlannerConfig, plan_grasp  # noqa: E402,F401
 from edgs_jax.scene import ObjectPlacement, Scene, settle_scene  # noqa: E402,F401
 
