@@ -311,8 +311,10 @@ def _placement(item, k: int, what: str) -> ObjectPlacement:
     quat = np.asarray(_vector(item.get("quat", (1.0, 0.0, 0.0, 0.0)), 4, f"{what}: objects[{k}].quat"))
     if not 0.5 < np.linalg.norm(quat) < 2.0:
         raise InputError(f"{what}: objects[{k}].quat must be a unit quaternion w, x, y, z; got {quat.tolist()}")
+    if abs(np.linalg.norm(quat) - 1.0) > 1e-9:  # unit quaternions are kept bit for bit
+        quat = quat / np.linalg.norm(quat)
     return ObjectPlacement(name, _vector(item.get("pos", (0.0, 0.0, 0.0)), 3, f"{what}: objects[{k}].pos"),
-                           tuple(map(float, quat / np.linalg.norm(quat))), color)
+                           tuple(map(float, quat)), color)
 
 
 def _dataclass_from(cls, data, what: str):
