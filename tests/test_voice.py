@@ -345,6 +345,13 @@ def test_babble_is_rejected_with_please_repeat(vocab):
     assert err.value.confidence < DEFAULT_CONFIG.min_confidence
 
 
+def test_nbest_alternatives_come_from_the_lattice(vocab):
+    rec = recognize(str(_demo_wav()), vocab, nbest=3)
+    texts = [h.text for h in rec.nbest]
+    assert texts[0] == rec.text and len(set(texts)) == len(texts) and 1 <= len(texts) <= 4
+    assert all(h.object in (None, *vocab.objects) for h in rec.nbest) and "nbest" in rec.timings
+
+
 def test_a_second_call_reuses_the_grammar_search(vocab):
     from edgs_jax.voice import asr
 
