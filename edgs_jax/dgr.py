@@ -6,8 +6,9 @@
   its grasp pose (closed-form IK, joint limits). The filter runs on every
   ranked candidate before the top 3 are taken, so the top 3 are reachable.
 - Motion: STOMP from the current joints to each top-3 pre-grasp (the arm and
-  hand against the table and the scene cloud without the target), then a
-  straight joint-space approach to the grasp configuration.
+  hand against the table and the whole scene cloud, the target included:
+  the pre-grasp stands clear of it), then a straight joint-space approach to
+  the grasp configuration.
 - ``A_best = argmin sqrt(sum_k |dq_k|^2)`` over the collision-free top 3
   (the paper's motion cost); if none is collision-free, the one with the
   largest clearance.
@@ -17,7 +18,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import cv2
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -32,7 +32,6 @@ from edgs_kernels.ur5 import ur5_fk, ur5_fk_frames, ur5_ik
 OBSTACLE_POINTS = 128  # fixed size of the scene cloud STOMP sees (one compile)
 OBSTACLE_MIN_HEIGHT = 0.01  # m above the table: lower points belong to the table plane
 OBSTACLE_VOXEL = 0.03  # m, thinning of the scene cloud
-TARGET_MARGIN_PX = 6  # pixels around the target mask also left out of the obstacles
 HOME_FLANGE = (0.0, 0.0, 0.45)  # m above the table centre, fingers down: the default start
 APPROACH_STEPS = 10  # waypoints of the final approach from pre-grasp to grasp
 ARM_TABLE_MARGIN = 0.01  # m an IK branch's arm links must keep above the table
@@ -65,11 +64,15 @@ def home_configuration(T_world_base: np.ndarray) -> np.ndarray:
     return sols[int(np.argmax(elbow_z))]
 
 
-def scene_obstacles(depth, K, T_world_camera, target_mask) -> tuple[np.ndarray, np.ndarray]:
-    """(points (P, 3), valid (P,)) of the scene above the table without the target, P = OBSTACLE_POINTS."""
+def scene_obstacles(depth, K, T_world_camera) -> tuple[np.ndarray, np.ndarray]:
+    """(points (P, 3), valid (P,)) of the scene above the table, P = OBSTACLE_POINTS.
+
+    The target is an obstacle too: STOMP plans the transfer to the pre-grasp,
+    which stands clear of the target, and the arm must not sweep through the
+    target on the way (the final straight approach is planned by DGCG).
+    """
     world = backproject(np.where(np.isfinite(depth), depth, 0.0), K, T_world_camera)
-    grown = _dilate(np.asarray(target_mask, bool), TARGET_MARGIN_PX)
-    keep = np.isfinite(world[..., 0]) & (world[..., 2] > OBSTACLE_MIN_HEIGHT) & ~grown
+    keep = np.isfinite(world[..., 0]) & (world[..., 2] > OBSTACLE_MIN_HEIGHT)
     pts = world[keep]
     if len(pts):
         _, first = np.unique(np.floor(pts / OBSTACLE_VOXEL).astype(np.int64), axis=0, return_index=True)
@@ -79,11 +82,6 @@ def scene_obstacles(depth, K, T_world_camera, target_mask) -> tuple[np.ndarray, 
     out = np.zeros((OBSTACLE_POINTS, 3))
     out[: len(pts)] = pts
     return out, np.arange(OBSTACLE_POINTS) < len(pts)
-
-
-def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-    return cv2.dilate(mask.astype(np.uint8), kernel).astype(bool)
 
 
 def pregrasp_actions(actions: jnp.ndarray, distance: float) -> jnp.ndarray:

@@ -73,12 +73,15 @@ class PlannerConfig:
     a candidate must touch with. max_penetration: m, into the object or the
     table. closing_steps, closing_refine: the closing kernel's grid and
     bisection steps. field_nodes: the target field's nodes per axis.
+    approach_travel: m of the guarded approach either side of each sampled
+    pose (the hand slides along its palm normal until it first touches);
+    approach_standoff: m it then stops short of that touch.
     pregrasp_distance: m the wrist backs off along the approach before the
     final straight move. top_k: candidates given to motion planning.
     verify_top: how many ranked candidates a ``verifier`` checks (if given).
     """
 
-    num_candidates: int = 2048
+    num_candidates: int = 1024
     sigma: tuple[float, ...] = (0.01, 0.01, 0.015, 0.3, 0.12, 0.12)
     thumb_spread: float = 0.2
     num_edges: int = 8
@@ -89,6 +92,8 @@ class PlannerConfig:
     closing_refine: int = 5
     field_nodes: int = 40
     pregrasp_distance: float = 0.08
+    approach_travel: float = 0.03
+    approach_standoff: float = 0.0
     top_k: int = 3
     verify_top: int = 16
     stomp: StompConfig = StompConfig()
@@ -110,6 +115,7 @@ class GraspPlan:
     contacts, contact_normals: (N, 5, 3) world (inward normals),
     contact_active: (N, 5), of every candidate (fingers little..index, thumb).
     opposition, normal_balance: (N,) the contacts' descriptors (``kernels.intersection``).
+    palm_active: (N,) the palm touches (a passive sixth contact in the wrench set).
     features, target: the DGCG inputs. timings: stage -> seconds.
     """
 
@@ -134,6 +140,7 @@ class GraspPlan:
     contact_active: np.ndarray
     opposition: np.ndarray
     normal_balance: np.ndarray
+    palm_active: np.ndarray
     mu: float
     features: ObjectFeatures
     target: Target
@@ -148,13 +155,13 @@ class GraspPlan:
 
 @functools.lru_cache(maxsize=8)
 def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int):
-    """jit(field, poses (N, 6), h_pre (N, 6), mu, center, L, max_penetration, torsion) -> Candidate batch."""
+    """jit(field, poses (N, 6), h_pre (N, 6), mu, center, L, max_penetration, torsion, travel) -> Candidate batch."""
     hand = robots.inspire_hand()
     points = hand_points(hand)
 
-    def run(field, poses, h_pre, mu, center, scale, max_penetration, torsion):
+    def run(field, poses, h_pre, mu, center, scale, max_penetration, torsion, travel, standoff):
         return evaluate_batch(hand, points, placed_field(field), poses, h_pre, mu, center, scale,
-                              max_penetration, torsion, num_edges, min_active, steps, refine)
+                              max_penetration, torsion, travel, standoff, num_edges, min_active, steps, refine)
 
     return jax.jit(run)
 
@@ -187,9 +194,9 @@ def _palm_x() -> float:
 # The nominal-pose search (paper: the workspace/object intersection at D): around every mode,
 # offsets of the grasp point along the approach (hand x) and the fingers (hand z), both pinch
 # directions, three thumb rotations.
-_GRID_X = (-0.02, 0.0, 0.02)
+_GRID_X = (0.0,)  # the guarded approach searches along the palm normal
 _GRID_Z = (-0.04, -0.02, 0.0, 0.02, 0.04)
-_GRID_THUMB = (0.35, 0.7, 1.0)
+_GRID_THUMB = (0.2, 0.45, 0.7, 0.95)
 
 
 def _nominal_grid(modes):
@@ -275,8 +282,8 @@ def plan_grasp(
     q_current: (6,) current UR5 joints (default: a home pose above the table).
     T_world_base: (4, 4) UR5 base (DH frame 0) in the world (default: the
     table scene's). obstacles: optional (points (P, 3), valid (P,)) scene
-    cloud for STOMP (default: the depth image above the table minus the
-    target). verifier: optional callable actions (k, 12) -> success (k,) bool
+    cloud for STOMP (default: the depth image above the table, the target
+    included: the transfer to the pre-grasp stays clear of it). verifier: optional callable actions (k, 12) -> success (k,) bool
     run on the best ``config.verify_top`` ranked candidates before the top 3
     are taken (simulation in the loop). Deterministic for a given ``seed``.
     Raises InputError (bad input), NoGraspError (no feasible force-closure
@@ -299,7 +306,8 @@ def plan_grasp(
     evaluate = _candidates_fn(config.num_edges, config.min_active, config.closing_steps, config.closing_refine)
     f32 = jnp.float32
     common = (jnp.asarray(mu, f32), jnp.asarray(target.center, f32), jnp.asarray(target.torque_scale, f32))
-    limits = (jnp.asarray(config.max_penetration, f32), jnp.asarray(config.torsion, f32))
+    limits = (jnp.asarray(config.max_penetration, f32), jnp.asarray(config.torsion, f32),
+              jnp.asarray(config.approach_travel, f32), jnp.asarray(config.approach_standoff, f32))
     grid, h_grid, pivots = _nominal_grid(modes)
     at_grid = evaluate(target.field, jnp.asarray(grid, f32), jnp.asarray(h_grid, f32), *common, *limits)
     best_d = int(np.argmax(_grid_score(at_grid)))
@@ -346,7 +354,7 @@ def plan_grasp(
     top = order[: config.top_k]
     if len(top) < config.top_k:  # static shapes for the motion planner: repeat the last one
         top = np.concatenate([top, np.repeat(top[-1:], config.top_k - len(top))])
-    obstacles = scene_obstacles(depth, K, T_world_camera, target.mask) if obstacles is None else obstacles
+    obstacles = scene_obstacles(depth, K, T_world_camera) if obstacles is None else obstacles
     motions: Motions = _motions_fn(config.pregrasp_distance, config.stomp)(
         jnp.asarray(actions[top], f32), jnp.asarray(q_current, f32), T_world_base,
         jnp.asarray(obstacles[0], f32), jnp.asarray(obstacles[1]), k_motion)
@@ -375,6 +383,7 @@ def plan_grasp(
         contact_active=np.asarray(batch.closing.contact_active),
         opposition=np.asarray(batch.intersection.opposition),
         normal_balance=np.asarray(batch.intersection.normal_balance),
+        palm_active=np.asarray(batch.closing.palm_active),
         mu=mu,
         features=features,
         target=target,

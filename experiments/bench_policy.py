@@ -78,7 +78,8 @@ def candidate_throughput(obs, mu, sizes, seed: int) -> list[dict]:
     sample = planner._sample_fn(CHUNK)
     evaluate = planner._candidates_fn(config.num_edges, config.min_active, config.closing_steps, config.closing_refine)
     common = (jnp.asarray(mu, f32), jnp.asarray(target.center, f32), jnp.asarray(target.torque_scale, f32),
-              jnp.asarray(config.max_penetration, f32), jnp.asarray(config.torsion, f32))
+              jnp.asarray(config.max_penetration, f32), jnp.asarray(config.torsion, f32),
+              jnp.asarray(config.approach_travel, f32), jnp.asarray(config.approach_standoff, f32))
 
     def run(n: int, key):
         fc = 0

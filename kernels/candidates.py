@@ -4,12 +4,18 @@ The DGCG -> DGR core of the planner for one sampled wrist pose (batch with
 ``jax.vmap`` over poses and pre-shapes; the hand, its sample points and the
 object field with ``in_axes=None``):
 
+0. ``approach_until_contact``: the pre-shaped hand slides along its palm
+   normal (``travel`` m either side of the sampled pose) until it first
+   touches the object, so a palm that can reach the object presses on it
+   (a power grasp) and none starts inside it.
 1. ``close_hand``: every finger closes from the pre-shape until first contact
    with the object's distance field (the paper's ``S_i = W_total ∩ O``),
    giving h (6,) and one contact per closing finger.
 2. ``contact_wrenches``: friction cones (``mu``, ``num_edges``) with the
-   soft-finger torsion ``torsion`` (m) at the active contacts, torques about
-   the object centre divided by ``torque_scale``.
+   soft-finger torsion ``torsion`` (m) at the active finger contacts and at
+   the palm where it touches (a passive contact: the closed fingers press the
+   object against it, as in a power grasp), torques about the object centre
+   divided by ``torque_scale``.
 3. ``grasp_quality``: signed Ferrari-Canny epsilon and force closure.
 
 A candidate is *feasible* when the hand does not start inside the object,
@@ -26,7 +32,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from edgs_kernels.closing import Closing, PlacedField, close_hand
+from edgs_kernels.closing import Closing, PlacedField, approach_until_contact, close_hand
+from edgs_kernels.rotations import rotvec_to_mat
 from edgs_kernels.hand_points import HandPoints
 from edgs_kernels.intersection import Intersection, intersection_features
 from edgs_kernels.kinematic_tree import KinematicTree
@@ -68,6 +75,8 @@ def evaluate_candidate(
     torque_scale: jax.Array,
     max_penetration: jax.Array,
     torsion: jax.Array,
+    travel: jax.Array,
+    standoff: jax.Array,
     num_edges: int = 8,
     min_active: int = 2,
     steps: int = 32,
@@ -79,19 +88,29 @@ def evaluate_candidate(
     world. h_pre: (6,) pre-shape in [0, 1]. mu: () friction. center: (3,)
     object centre (m, world). torque_scale: () L (m). max_penetration: () m.
     torsion: () soft-finger coefficient (m; traced, so 0 gives hard contacts
-    with the same compiled program). num_edges, min_active, steps, refine:
-    static ints.
+    with the same compiled program). travel: () m of the guarded approach
+    either side of the sampled pose; standoff: () m the hand stops short of
+    the first touch (the returned action holds that pose). num_edges, min_active, steps,
+    refine: static ints.
     """
+    # Guarded approach along the palm normal, then the fingers close.
+    offset, touched, clear_at_start = approach_until_contact(hand, points, scene, pose[:3], pose[3:], h_pre, travel)
+    offset = jnp.where(touched, offset - standoff, offset)  # stop just short: the approach must not push
+    pose = pose.at[:3].add(offset * rotvec_to_mat(pose[3:])[:, 0])
     closing = close_hand(hand, points, scene, pose[:3], pose[3:], h_pre, steps=steps, refine=refine)
     active = closing.contact_active
+    # The fingers' contacts and, where it touches, the palm (a passive contact).
     wrenches = contact_wrenches(
-        closing.contact_pos, closing.contact_normal, mu, center, torque_scale,
-        num_edges=num_edges, mask=active, torsion=torsion,
+        jnp.concatenate([closing.contact_pos, closing.palm_pos[None]]),
+        jnp.concatenate([closing.contact_normal, closing.palm_normal[None]]),
+        mu, center, torque_scale, num_edges=num_edges,
+        mask=jnp.concatenate([active, closing.palm_active[None]]), torsion=torsion,
     )
     epsilon, fc = grasp_quality(wrenches)
     num_active = jnp.sum(active.astype(jnp.int32))
     feasible = (
-        ~closing.starts_inside
+        clear_at_start
+        & ~closing.starts_inside
         & (closing.penetration_object <= max_penetration)
         & (closing.penetration_table <= max_penetration)
         & (num_active >= min_active)
@@ -115,11 +134,11 @@ def affordance(candidate: Candidate, num_fingers: int = 5) -> jax.Array:
     return K_MIN + (1.0 - K_MIN) * f_w
 
 
-def evaluate_batch(hand, points, scene, poses, h_pre, mu, center, torque_scale, max_penetration, torsion,
-                   num_edges: int = 8, min_active: int = 2, steps: int = 32, refine: int = 6) -> Candidate:
+def evaluate_batch(hand, points, scene, poses, h_pre, mu, center, torque_scale, max_penetration, torsion, travel,
+                   standoff, num_edges: int = 8, min_active: int = 2, steps: int = 32, refine: int = 6) -> Candidate:
     """``evaluate_candidate`` over poses (N, 6) and pre-shapes (N, 6); every field gains a leading N axis."""
     one = lambda pose, pre: evaluate_candidate(  # noqa: E731
-        hand, points, scene, pose, pre, mu, center, torque_scale, max_penetration, torsion,
+        hand, points, scene, pose, pre, mu, center, torque_scale, max_penetration, torsion, travel, standoff,
         num_edges, min_active, steps, refine,
     )
     return jax.vmap(one)(poses, h_pre)

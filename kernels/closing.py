@@ -65,6 +65,7 @@ DEFAULT_REFINE = 6  # bisection steps on the first crossing
 _FAR = 1e3  # m, clearance of "no point" (masked-out group members)
 _TINY_CURVATURE = 1e-12  # m, least second difference of the clearance for a sub-sample refinement
 _SURFACE_STEPS = 2  # Newton steps moving a projected contact onto the field's zero level
+PALM_CONTACT_GAP = 0.003  # m: the palm counts as touching within this clearance
 
 
 class PlacedField(NamedTuple):
@@ -100,6 +101,10 @@ class Closing(NamedTuple):
     active). penetration_object / penetration_table: () m >= 0 at the result;
     initial_penetration: () m >= 0 into the object at the pre-shape;
     starts_inside: () bool, initial_penetration > 0 (an invalid candidate).
+    palm_pos, palm_normal: (3,) the static part's (palm, thumb base) point of
+    least clearance projected onto the surface, and the inward normal there;
+    palm_clearance: () m; palm_active: () bool, within ``PALM_CONTACT_GAP``
+    (a passive contact the closed fingers press the object against).
     """
 
     h: jax.Array
@@ -112,6 +117,10 @@ class Closing(NamedTuple):
     penetration_table: jax.Array
     initial_penetration: jax.Array
     starts_inside: jax.Array
+    palm_pos: jax.Array
+    palm_normal: jax.Array
+    palm_clearance: jax.Array
+    palm_active: jax.Array
 
 
 class _Frame(NamedTuple):
@@ -238,6 +247,7 @@ def close_hand(
     h = _with_closing(h_pre, np.asarray(points.closing), closed)
     static_object, static_table = _static_clearance(hand, points, scene.field, frame, h_pre, static)
     contact = _contacts(hand, points, scene, frame, h, moving, mask)
+    palm_pos, palm_normal, palm_clear = _palm_contact(hand, points, scene, frame, h_pre, static)
     initial = jnp.maximum(-jnp.minimum(jnp.min(initial_fingers), static_object), 0.0)
     return Closing(
         h=h,
@@ -250,7 +260,80 @@ def close_hand(
         penetration_table=jnp.maximum(-jnp.minimum(contact.table, static_table), 0.0),
         initial_penetration=initial,
         starts_inside=initial > 0.0,
+        palm_pos=palm_pos,
+        palm_normal=palm_normal,
+        palm_clearance=palm_clear,
+        palm_active=(palm_clear <= PALM_CONTACT_GAP) & (initial <= 0.0),
     )
+
+
+def _palm_contact(hand, points, scene, frame, h, static):
+    """(pos (3,) world on the surface, inward normal (3,) world, clearance () m) of the static points."""
+    dtype = h.dtype
+    if len(static) == 0:
+        zero = jnp.zeros(3, dtype)
+        return zero, zero, jnp.asarray(_FAR, dtype)
+    p_hand = _hand_points(hand, points, h, static)
+    radius = points.radius[static].astype(dtype)
+    p_field = p_hand @ frame.R_field.T + frame.t_field[None, :]
+    clearance = sdf(scene.field, p_field) - radius
+    k = jnp.argmin(clearance)
+    d, outward = sdf_and_normal(scene.field, p_field[k][None, :])
+    on_surface = p_field[k] - d[0] * outward[0]
+    R_wf = quat_to_mat(scene.quat.astype(dtype))
+    return on_surface @ R_wf.T + scene.pos.astype(dtype), -(outward[0] @ R_wf.T), clearance[k]
+
+
+def approach_until_contact(
+    hand: KinematicTree,
+    points: HandPoints,
+    scene: PlacedField,
+    wrist_pos: jax.Array,
+    wrist_rot: jax.Array,
+    h_pre: jax.Array,
+    travel: jax.Array,
+    steps: int = 16,
+    refine: int = 5,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Guarded approach: slide the pre-shaped hand along its palm normal until it first touches.
+
+    The hand at ``h_pre`` (nu,) starts ``travel`` m back from the wrist pose
+    (wrist_pos (3,), wrist_rot (3,) or (3, 3), world) along minus its +x axis
+    and moves forward up to ``travel`` m past it; the stop is the last
+    offset, on a grid of ``steps`` values refined by ``refine`` bisections,
+    at which every hand sample point (palm, thumb base, fingers) is clear of
+    the object. Returns ``(offset () m along hand +x, touched () bool,
+    clear_at_start () bool)``: untouched hands stop at +travel; a hand
+    already touching at -travel reports ``clear_at_start`` False.
+    """
+    wrist_pos, h_pre = jnp.asarray(wrist_pos), jnp.asarray(h_pre)
+    dtype = wrist_pos.dtype
+    travel = jnp.asarray(travel, dtype)
+    frame = _frames(scene, wrist_pos, jnp.asarray(wrist_rot))
+    every = np.arange(len(points.body))
+    p_field = _hand_points(hand, points, h_pre.astype(dtype), every) @ frame.R_field.T + frame.t_field[None, :]
+    radius = points.radius.astype(dtype)
+    axis = frame.R_field[:, 0]  # hand +x in the field frame
+
+    def clearance(a):
+        return jnp.min(sdf(scene.field, p_field + a * axis[None, :]) - radius)
+
+    def body(i, state):
+        lo, hi, found = state
+        scanning = i < steps
+        x = jnp.where(scanning, -travel + 2.0 * travel * i.astype(dtype) / (steps - 1), 0.5 * (lo + hi))
+        touching = clearance(x) <= 0.0
+        first = scanning & touching & ~found
+        lo_scan = jnp.where(found | touching, lo, x)
+        hi_scan = jnp.where(first, x, hi)
+        lo_b = jnp.where(found & ~touching, x, lo)
+        hi_b = jnp.where(found & touching, x, hi)
+        return jnp.where(scanning, lo_scan, lo_b), jnp.where(scanning, hi_scan, hi_b), found | first
+
+    lo0 = -travel
+    lo, _, found = jax.lax.fori_loop(0, steps + refine, body, (lo0, travel, jnp.asarray(False)))
+    clear_at_start = clearance(-travel) > 0.0
+    return jnp.where(found, lo, travel), found, clear_at_start
 
 
 def _static_clearance(hand, points, field, frame, h, static) -> tuple[jax.Array, jax.Array]:

@@ -42,7 +42,8 @@ def _run(poses, h_pre, field, center, scale):
         hand = robots.inspire_hand()
         points = hand_points(hand)
         _evaluate = jax.jit(lambda f, p, h, c, s: evaluate_batch(
-            hand, points, placed_field(f), p, h, jnp.float32(MU), c, s, jnp.float32(0.003), jnp.float32(TORSION)))
+            hand, points, placed_field(f), p, h, jnp.float32(MU), c, s, jnp.float32(0.003), jnp.float32(TORSION),
+            jnp.float32(0.0), jnp.float32(0.0)))
     f32 = jnp.float32
     return _evaluate(field, jnp.asarray(poses, f32), jnp.asarray(h_pre, f32), jnp.asarray(center, f32), jnp.asarray(scale, f32))
 
@@ -60,11 +61,12 @@ def test_wrapped_sphere_scores_like_qhull_on_its_contacts():
     np.testing.assert_array_equal(np.asarray(c.action[:, :6]), poses.astype(np.float32))
     assert int(c.num_active[1]) == 0 and not bool(c.feasible[1]) and not bool(c.force_closure[1])
     for i in (0, 2):
-        active = np.asarray(c.closing.contact_active[i])
+        active = np.concatenate([np.asarray(c.closing.contact_active[i]), [bool(c.closing.palm_active[i])]])
         if active.sum() < 2:
             continue
-        ref = _qhull_epsilon(np.asarray(c.closing.contact_pos[i], float)[active],
-                             np.asarray(c.closing.contact_normal[i], float)[active], centre, radius)
+        pos = np.vstack([np.asarray(c.closing.contact_pos[i], float), np.asarray(c.closing.palm_pos[i], float)])
+        nrm = np.vstack([np.asarray(c.closing.contact_normal[i], float), np.asarray(c.closing.palm_normal[i], float)])
+        ref = _qhull_epsilon(pos[active], nrm[active], centre, radius)
         assert abs(float(c.epsilon[i]) - ref) < EPSILON_TOLERANCE
         assert bool(c.force_closure[i]) == (ref > 0 and bool(c.feasible[i]))
     assert bool(c.force_closure[0])

@@ -16,7 +16,7 @@ from edgs_jax.scene import ObjectPlacement, Scene, render_observation, settle_sc
 from edgs_kernels.stomp import StompConfig
 
 # Small sizes so the suite stays fast; the planner's defaults are larger.
-CONFIG = PlannerConfig(num_candidates=256, stomp=StompConfig(num_iterations=12, num_rollouts=8))
+CONFIG = PlannerConfig(num_candidates=1024, stomp=StompConfig(num_iterations=12, num_rollouts=8))
 FLANGE_TOLERANCE = 1e-4  # m, MuJoCo FK of the planned grasp joints vs the action's wrist position
 TABLE_CLEARANCE = 0.0  # m, every arm link geom stays above the table along the trajectory
 OBJECTS = ("mug", "spam_can", "mustard_bottle", "banana")
@@ -126,7 +126,7 @@ def test_bad_inputs_name_the_problem(mug_view):
 
 def test_no_force_closure_reports_the_best_epsilon(mug_view):
     _, obs = mug_view
-    frictionless = PlannerConfig(num_candidates=256, torsion=0.0, stomp=CONFIG.stomp)
+    frictionless = PlannerConfig(num_candidates=1024, torsion=0.0, stomp=CONFIG.stomp)
     with pytest.raises(NoGraspError) as err:
         plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=0.0, config=frictionless)
     assert err.value.best_epsilon is not None and err.value.best_epsilon <= 0.0
