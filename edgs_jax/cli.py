@@ -31,6 +31,7 @@ unavailable, 130 interrupted. Errors print one line without a traceback;
 from __future__ import annotations
 
 import argparse
+import contextlib
 import enum
 import sys
 import time
@@ -113,9 +114,12 @@ class Reporter:
 
 
 def _planner_options(p: argparse.ArgumentParser) -> None:
+    from edgs_jax.planner import PlannerConfig
+
     g = p.add_argument_group("planner")
     g.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
-    g.add_argument("--candidates", type=int, help="wrist poses sampled (even; default 2048, --fast 256)")
+    g.add_argument("--candidates", type=int, help=f"wrist poses sampled (even; default {PlannerConfig.num_candidates}, "
+                                                  f"--fast {FAST_CANDIDATES})")
     g.add_argument("--fast", action="store_true",
                    help=f"small budgets for a quick look: {FAST_CANDIDATES} candidates, STOMP 12 iterations x 8 rollouts")
     g.add_argument("--verify", action="store_true",
@@ -210,7 +214,11 @@ def main(argv=None) -> int:
 
     enable_compilation_cache()
     reporter = Reporter(args.quiet)
+    args.json_stream = sys.stdout  # with --json -, stdout carries only the JSON: anything else printed goes to stderr
     try:
+        if args.json == "-":
+            with contextlib.redirect_stdout(sys.stderr):
+                return int(args.func(args, reporter))
         return int(args.func(args, reporter))
     except KeyboardInterrupt:
         print("edgs: interrupted", file=sys.stderr)

@@ -112,7 +112,7 @@ def finish(args, reporter: Reporter, command: str, result: RequestResult, output
            **request_json(result, candidates=not args.no_candidates), **extra,
            "outputs": {k: v for k, v in outputs.items() if v and v != "-"}}
     if outputs["json"] == "-":
-        print(json.dumps(doc, allow_nan=False))
+        print(json.dumps(doc, allow_nan=False), file=args.json_stream, flush=True)
     elif outputs["json"]:
         write_json(outputs["json"], doc)
     stream = sys.stderr if outputs["json"] == "-" else sys.stdout

@@ -2,15 +2,17 @@
 
 The scene (``demo_scene()``): six objects of the object set resting on the
 table, settled by physics from fixed upright placements -- the target, a
-red mug (handle turned away from the robot), with a blue mug as its
-look-alike, a banana, a spam can, an apple and a roll of tape around it.
+red mug in the middle, with a blue mug as its look-alike, a banana, a
+spam can, an apple and a roll of tape around it.
 The request: "give me the red mug" (``DEMO_REQUEST``), synthesised with
 espeak-ng where it is installed, else the bundled recording
 ``edgs_jax/data/demo_request.wav`` (the same words; ``voice.synth.write_demo_request``).
 
-The layout was chosen by trying a few: with the default planner settings
-the grasp of the red mug succeeds in simulation for 6 of 8 planner seeds
-(seed 0 among them); the failures are slips.
+The layout was chosen by trying a few: the distractors stand behind and
+beside the target, none between it and the robot (the arm comes from -x).
+With the default planner settings the grasp of the red mug succeeded in
+simulation for 7 of 8 planner seeds (seed 0 among them; the failure a
+slip) when it was chosen; the rate moves as the planner is tuned.
 """
 
 from __future__ import annotations
@@ -25,12 +27,12 @@ from edgs_jax.voice.synth import DEMO_REQUEST
 
 # (name, colour, x m, y m, yaw rad) of each object, upright on the table; the first is the target.
 DEMO_LAYOUT = (
-    ("mug", "red", 0.02, 0.0, 2.36),
-    ("mug", "blue", 0.14, -0.20, 0.8),
-    ("banana", None, -0.14, 0.20, 0.3),
-    ("spam_can", None, 0.20, 0.16, 0.5),
-    ("apple", None, -0.14, -0.18, 0.0),
-    ("tape", None, 0.22, -0.02, 0.0),
+    ("mug", "red", 0.0, 0.0, 2.36),
+    ("mug", "blue", 0.16, -0.18, 0.8),
+    ("banana", None, 0.10, 0.22, 0.3),
+    ("spam_can", None, 0.22, 0.08, 0.5),
+    ("apple", None, -0.08, 0.25, 0.0),
+    ("tape", None, 0.20, -0.06, 0.0),
 )
 DEMO_TARGET = 0  # index of the red mug in the scene's objects
 SETTLE_S = 0.6  # s of physics before the scene is used
