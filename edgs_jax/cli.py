@@ -19,7 +19,8 @@ camera / scene JSON schemas: ``edgs_jax.files``). Simulated execution
 (``--execute sim``) needs the scene as a description (``--scene``; ``edgs
 demo --save-scene`` writes one, ``--save-images`` the matching inputs);
 ``--execute real --robot-config FILE`` drives a UR5 + Inspire hand
-(``RealRobot.from_config``).
+(``RealRobot.from_config``; the plan uses the arm's safety-envelope base
+``arm.envelope.T_world_base``, so the plan and the arm's checks agree).
 
 Exit codes (``ExitCode``): 0 success (or planned, without execution), 1
 internal error, 2 bad input, 3 clarification needed, 4 no grasp found, 5
@@ -121,7 +122,8 @@ def _planner_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--candidates", type=int, help=f"wrist poses sampled (even; default {PlannerConfig.num_candidates}, "
                                                   f"--fast {FAST_CANDIDATES})")
     g.add_argument("--fast", action="store_true",
-                   help=f"small budgets for a quick look: {FAST_CANDIDATES} candidates, STOMP 12 iterations x 8 rollouts")
+                   help=f"small budgets for a quick look: {FAST_CANDIDATES} candidates, "
+                        "STOMP 12 iterations x 8 rollouts")
     g.add_argument("--verify", action="store_true",
                    help="verify the ranked candidates in simulation (MuJoCo) before the top 3 are taken")
     g.add_argument("--verify-top", type=int, default=16, help="how many ranked candidates --verify checks")
@@ -179,7 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
     grasp.add_argument("--scene", metavar="JSON", help="the scene the images show (for --execute sim, --verify)")
     grasp.add_argument("--execute", choices=("none", "sim", "real"), default="none",
                        help="run the plan: in the simulated --scene, or on the robot of --robot-config")
-    grasp.add_argument("--robot-config", metavar="JSON", help="RealRobot config: {\"arm\": {...}, \"hand\": {...}}")
+    grasp.add_argument("--robot-config", metavar="JSON",
+                       help="RealRobot.from_config JSON: {\"arm\": {\"host\": ..., \"envelope\": {\"T_world_base\": "
+                            "4x4, ...}}, \"hand\": {\"host\": ..., \"port\": 6000}}; the envelope's base is the plan's")
     grasp.add_argument("--q-current", metavar="Q", type=float, nargs=6, help="current UR5 joints (rad)")
     _planner_options(grasp)
     _output_options(grasp, record_default=False)
@@ -191,7 +195,9 @@ def planner_config(args):
     from edgs_jax.planner import PlannerConfig
     from edgs_kernels.stomp import StompConfig
 
-    n = args.candidates if args.candidates is not None else FAST_CANDIDATES if args.fast else PlannerConfig.num_candidates
+    n = args.candidates
+    if n is None:
+        n = FAST_CANDIDATES if args.fast else PlannerConfig.num_candidates
     if n < 2 or n % 2:
         raise errors.InputError(f"--candidates must be even and >= 2, got {n}")
     if args.verify_top < 1:

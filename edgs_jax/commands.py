@@ -178,8 +178,8 @@ def _robot_for(args, config, scene):
         from edgs_jax.drivers import RealRobot
 
         cfg = read_json(args.robot_config, "--robot-config")
-        base = (cfg.get("arm") or {}).get("envelope", {}).get("T_world_base") if isinstance(cfg.get("arm"), dict) else None
-        return RealRobot.from_config(cfg), None if base is None else np.asarray(base, float)
+        robot = RealRobot.from_config(cfg)  # checks the sections and keys; DriverError when nothing answers
+        return robot, np.asarray(robot.arm.envelope.T_world_base, float)
     if scene is not None:
         robot = make_sim_robot(scene, config.max_penetration)
         return robot, robot.T_world_base
@@ -208,6 +208,9 @@ def run_grasp(args, reporter: Reporter) -> int:
     try:
         if T_world_base is None:
             T_world_base = camera.T_world_base
+        elif camera.T_world_base is not None and not np.allclose(camera.T_world_base, T_world_base, atol=1e-6):
+            source = "--scene's robot_pose" if scene is not None else "--robot-config's arm.envelope.T_world_base"
+            raise InputError(f"--camera's T_world_base differs from {source}; the plan and the arm must share one base")
         names = [o.name for o in robot.built.objects] if scene is not None else objects.names()
         vocabulary = (Vocabulary.from_objects(robot.built.objects) if scene is not None
                       else Vocabulary.from_names(names))
