@@ -126,7 +126,8 @@ def _planner_options(p: argparse.ArgumentParser) -> None:
                         "STOMP 12 iterations x 8 rollouts")
     g.add_argument("--verify", action="store_true",
                    help="verify the ranked candidates in simulation (MuJoCo) before the top 3 are taken")
-    g.add_argument("--verify-top", type=int, default=16, help="how many ranked candidates --verify checks")
+    g.add_argument("--verify-top", type=int, default=PlannerConfig.verify_top,
+                   help=f"how many ranked candidates --verify checks (default {PlannerConfig.verify_top})")
     g.add_argument("--mu", type=float, help="friction coefficient (overrides the material RERE reads)")
     g.add_argument("--material", help="material class of the target (e.g. plastic, metal, ceramic)")
 
@@ -178,13 +179,16 @@ def build_parser() -> argparse.ArgumentParser:
     req.add_argument("--audio", metavar="WAV", help="the request as a recording")
     req.add_argument("--mic", metavar="SECONDS", type=float, help="listen to the microphone at most SECONDS")
     grasp.add_argument("--mask", help="target mask PNG/NPY (nonzero = target): skips RERE")
+    grasp.add_argument("--objects", metavar="NAMES", help="comma-separated object-set names on the table: the "
+                                                          "speech grammar (default: --scene's, else every object)")
     grasp.add_argument("--scene", metavar="JSON", help="the scene the images show (for --execute sim, --verify)")
     grasp.add_argument("--execute", choices=("none", "sim", "real"), default="none",
                        help="run the plan: in the simulated --scene, or on the robot of --robot-config")
     grasp.add_argument("--robot-config", metavar="JSON",
                        help="RealRobot.from_config JSON: {\"arm\": {\"host\": ..., \"envelope\": {\"T_world_base\": "
                             "4x4, ...}}, \"hand\": {\"host\": ..., \"port\": 6000}}; the envelope's base is the plan's")
-    grasp.add_argument("--q-current", metavar="Q", type=float, nargs=6, help="current UR5 joints (rad)")
+    grasp.add_argument("--q-current", metavar="Q", type=float, nargs=6,
+                       help="the UR5's current joints (rad) to plan from, without --execute (default: a home pose)")
     _planner_options(grasp)
     _output_options(grasp, record_default=False)
     grasp.set_defaults(func=cmd_grasp)

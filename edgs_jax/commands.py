@@ -186,11 +186,23 @@ def _robot_for(args, config, scene):
     return None, None
 
 
-def run_grasp(args, reporter: Reporter) -> int:
-    """``edgs grasp``: plan on the user's RGB-D frame; optionally execute (see ``cli.py``)."""
+def _vocabulary(names: str | None, sim_robot):
     from edgs_jax import objects
     from edgs_jax.voice import Vocabulary
 
+    if names is not None:
+        chosen = [n.strip() for n in names.split(",") if n.strip()]
+        unknown = [n for n in chosen if n not in objects.names()]
+        if unknown or not chosen:
+            raise InputError(f"--objects: unknown names {unknown or names!r}; known: {', '.join(objects.names())}")
+        return Vocabulary.from_names(chosen)
+    if sim_robot is not None:
+        return Vocabulary.from_objects(sim_robot.built.objects)
+    return Vocabulary.from_names(objects.names())
+
+
+def run_grasp(args, reporter: Reporter) -> int:
+    """``edgs grasp``: plan on the user's RGB-D frame; optionally execute (see ``cli.py``)."""
     config = planner_config(args)
     outputs = _outputs(args, "grasp", record_default=False)
     request = _request_kwargs(args, "text")
@@ -202,6 +214,8 @@ def run_grasp(args, reporter: Reporter) -> int:
     if args.execute == "sim" and scene is None:
         raise InputError("--execute sim needs --scene JSON: the simulation must know the objects the images show "
                          "(edgs demo --save-scene writes one)")
+    if args.q_current is not None and args.execute != "none":
+        raise InputError("--q-current is for planning only: with --execute the robot's own joints are the start")
     if args.verify and scene is None:
         raise InputError("--verify simulates the target object's model: it needs --scene JSON")
     robot, T_world_base = _robot_for(args, config, scene)
@@ -211,9 +225,9 @@ def run_grasp(args, reporter: Reporter) -> int:
         elif camera.T_world_base is not None and not np.allclose(camera.T_world_base, T_world_base, atol=1e-6):
             source = "--scene's robot_pose" if scene is not None else "--robot-config's arm.envelope.T_world_base"
             raise InputError(f"--camera's T_world_base differs from {source}; the plan and the arm must share one base")
-        names = [o.name for o in robot.built.objects] if scene is not None else objects.names()
-        vocabulary = (Vocabulary.from_objects(robot.built.objects) if scene is not None
-                      else Vocabulary.from_names(names))
+        vocabulary = None  # the recogniser's grammar: --objects, the scene's words, else the whole object set's
+        if request["audio"] is not None or request["microphone_s"] is not None:
+            vocabulary = _vocabulary(args.objects, robot if scene is not None else None)
         result = run_request(observation, **request, mask=mask, robot=robot, vocabulary=vocabulary,
                              mu=args.mu, material=args.material, q_current=args.q_current,
                              T_world_base=T_world_base, config=config, seed=args.seed, verify=args.verify,

@@ -323,15 +323,16 @@ def run_request(observation: Observation | None = None, *, text: str | None = No
     asked = any(x is not None for x in (text, audio, microphone_s))
     if mask is None and not asked:
         raise InputError("give a request (text, audio or microphone) or a target mask")
-    try:
-        if asked:
-            t0 = stages.start("voice", "listening" if text is None else "reading the request")
+    if asked:
+        t0 = stages.start("voice", "listening" if text is None else "reading the request")
+        try:
             result.heard = hear(text, audio, vocabulary, microphone_s)
+        except (NoSpeechError, RecognitionError) as exc:
             stages.done("voice", t0)
-            stages.progress("voice", f"T_orig: {result.heard.text!r}")
-    except (NoSpeechError, RecognitionError) as exc:
-        stages.finish()
-        return _outcome(result, "not_understood", str(exc), exc)
+            stages.finish()
+            return _outcome(result, "not_understood", str(exc), exc)
+        stages.done("voice", t0)
+        stages.progress("voice", f"T_orig: {result.heard.text!r}")
     if mask is None:
         t0 = stages.start("rere", f"grounding {result.heard.text!r}")
         result.enrichment = e = ground(result.heard.text, observation, segmenter)
