@@ -126,3 +126,44 @@ def ur5_capsules(with_hand: bool = True, h=None) -> ArmCapsules:
     """Collision capsules of the UR5 (and the hand at ``h`` (6,), default open) in DH frames."""
     h = tuple(float(x) for x in (np.zeros(6) if h is None else np.asarray(h, dtype=float)))
     return _capsules(bool(with_hand), h)
+
+
+WRIST_SPACING = 0.01  # m between sample points along a wrist capsule's axis
+
+
+@functools.lru_cache(maxsize=1)
+def _wrist_points() -> tuple[np.ndarray, np.ndarray]:
+    m = mujoco.MjModel.from_xml_path(str(robots.model_path(robots.UR5_HAND_FILE)))
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    names = [m.body(b).name.removeprefix("robot/") for b in range(m.nbody)]
+    hand = names.index(robots.HAND_ROOT)
+    R_h, p_h = d.xmat[hand].reshape(3, 3), d.xpos[hand]
+    wrist2, wrist3 = names.index(_ARM_BODIES[-2]), names.index(_ARM_BODIES[-1])
+    pts, rad = [], []
+    for g in range(m.ngeom):
+        body = int(m.geom_bodyid[g])
+        if body not in (wrist2, wrist3) or m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0:
+            continue
+        centre, axis, half, radius = _geom_axis_and_size(m, d, g)
+        c, a = R_h.T @ (centre - p_h), R_h.T @ axis
+        if body == wrist2 and not (abs(abs(a[2]) - 1.0) < 1e-6 and np.hypot(c[0], c[1]) < 1e-6):
+            continue  # turns about the last joint relative to the hand: not fixed in the hand frame
+        n = max(2, int(np.ceil(2 * half / WRIST_SPACING)) + 1)
+        for t in np.linspace(-half, half, n):
+            pts.append(c + t * a)
+            rad.append(radius)
+    return np.asarray(pts, np.float64), np.asarray(rad, np.float64)
+
+
+def wrist_points() -> tuple[np.ndarray, np.ndarray]:
+    """(points (W, 3) m in the hand root's frame, radii (W,) m) along the UR5 wrist's last capsules.
+
+    The flange (wrist 3 link) turns with the hand, and the wrist 3 motor
+    housing is a cylinder about the last joint's axis, so both are fixed in
+    the hand frame: the clutter clearance checks them with the hand's own
+    points (the links before them depend on the IK and are left to STOMP).
+    Cylinders are sampled like capsules (axis points carrying the radius).
+    """
+    pts, rad = _wrist_points()
+    return pts.copy(), rad.copy()

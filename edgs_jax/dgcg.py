@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import jax.numpy as jnp
 import numpy as np
+from scipy import ndimage
 
 from edgs_jax.errors import InputError
 from edgs_jax.features import ObjectFeatures
@@ -160,6 +161,29 @@ def prepare_target(depth, K, T_world_camera, mask=None, cloud=None, field_nodes:
     center = solid.mean(axis=0)
     scale = float(np.max(np.linalg.norm(points - center, axis=1)))
     return Target(points, normals, field, center, scale, mask, depth, solid)
+
+
+CLUTTER_MIN_HEIGHT = 0.008  # m above the table: lower points belong to the table plane
+CLUTTER_MASK_DILATION = 3  # px the target mask grows before the rest counts as clutter (mixed edge pixels)
+CLUTTER_VOXEL = 0.004  # m, thinning of the clutter cloud
+
+
+def clutter_points(depth, K, T_world_camera, mask) -> np.ndarray:
+    """(m, 3) world points of the scene above the table that are not the target's.
+
+    depth: (H, W) m; mask: (H, W) bool target mask, grown by
+    ``CLUTTER_MASK_DILATION`` pixels so the target's own edge pixels are not
+    taken for a neighbour. Thinned to one point per ``CLUTTER_VOXEL`` cell.
+    """
+    depth = np.asarray(depth, dtype=float)
+    world = backproject(np.where(np.isfinite(depth), depth, 0.0), K, T_world_camera)
+    grown = ndimage.binary_dilation(np.asarray(mask, bool), iterations=CLUTTER_MASK_DILATION)
+    keep = (depth > 0) & np.isfinite(depth) & ~grown & (world[..., 2] > CLUTTER_MIN_HEIGHT)
+    pts = world[keep]
+    if len(pts):
+        _, first = np.unique(np.floor(pts / CLUTTER_VOXEL).astype(np.int64), axis=0, return_index=True)
+        pts = pts[np.sort(first)]
+    return pts
 
 
 def grasp_center(features: ObjectFeatures, target: Target) -> np.ndarray:

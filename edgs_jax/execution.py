@@ -21,7 +21,7 @@ from edgs_jax.drivers.ur import SafetyEnvelope, ur5_fk_frames
 from edgs_jax.errors import UnreachableError
 from edgs_jax.planner import GraspPlan, PlannerConfig
 from edgs_jax.scene import Scene
-from edgs_jax.sim import ExecutionRecord, SimRobot, execute_grasp, joint_path
+from edgs_jax.sim import PREGRASP_MARGIN, SQUEEZE, ExecutionRecord, SimRobot, execute_grasp, joint_path
 from edgs_jax.verify.protocol import BEND_DOFS
 
 # The arm's safety envelope in simulation: the driver's, with the hand box cut to the palm
@@ -129,7 +129,7 @@ class RobotExecution:
 
 
 def execute_on_robot(robot: Robot, plan: GraspPlan, T_world_base, period: float, lift: float = 0.10,
-                     squeeze: float = 0.1, pregrasp_margin: float = 0.2, lift_time: float = 1.0,
+                     squeeze: float = SQUEEZE, pregrasp_margin: float = PREGRASP_MARGIN, lift_time: float = 1.0,
                      hold_s: float = 2.0) -> RobotExecution:
     """The plan on any ``Robot`` (``RealRobot``, or a ``SimRobot`` as a stand-in) with the steps of
     ``execute_grasp``: pre-shape (bending DOFs opened ``pregrasp_margin``), the timed path at ``period``

@@ -29,7 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from edgs_jax import robots
-from edgs_jax.dgcg import Target, nominal_modes, prepare_target
+from edgs_jax.arm_model import wrist_points
+from edgs_jax.dgcg import Target, clutter_points, nominal_modes, prepare_target
 from edgs_jax.dgr import (
     Motions,
     choose_best,
@@ -42,7 +43,9 @@ from edgs_jax.errors import InputError, NoGraspError, UnreachableError
 from edgs_jax.features import ObjectFeatures, extract_features
 from edgs_jax.objects.materials import MATERIALS
 from edgs_jax.scene import UR5_BASE_POSE
+from edgs_jax.tabletop_field import clutter_field
 from edgs_kernels.candidates import affordance, evaluate_batch
+from edgs_kernels.clutter import clutter_clearance
 from edgs_kernels.closing import placed_field
 from edgs_kernels.hand_points import hand_points
 from edgs_kernels.rotations import mat_to_rotvec, quat_to_mat, rotvec_to_mat
@@ -77,7 +80,10 @@ class PlannerConfig:
     pose (the hand slides along its palm normal until it first touches);
     approach_standoff: m it then stops short of that touch.
     pregrasp_distance: m the wrist backs off along the approach before the
-    final straight move. top_k: candidates given to motion planning.
+    final straight move. clutter_margin: m the hand and wrist keep from the
+    other objects (and the table) along that approach and when closed
+    (``kernels.clutter``);
+    clutter_sweep: samples of the approach it checks. top_k: candidates given to motion planning.
     verify_top: how many ranked candidates a ``verifier`` checks (if given).
     """
 
@@ -94,6 +100,8 @@ class PlannerConfig:
     pregrasp_distance: float = 0.08
     approach_travel: float = 0.03
     approach_standoff: float = 0.0
+    clutter_margin: float = 0.005
+    clutter_sweep: int = 5
     top_k: int = 3
     verify_top: int = 16
     stomp: StompConfig = StompConfig()
@@ -116,6 +124,9 @@ class GraspPlan:
     contact_active: (N, 5), of every candidate (fingers little..index, thumb).
     opposition, normal_balance: (N,) the contacts' descriptors (``kernels.intersection``).
     palm_active: (N,) the palm touches (a passive sixth contact in the wrench set).
+    clearance: (N,) m, least distance of the hand (and the wrist behind it)
+    from the other objects and the table over the final approach, and from
+    the other objects at the closed grasp (feasible needs >= clutter_margin).
     features, target: the DGCG inputs. timings: stage -> seconds.
     """
 
@@ -141,6 +152,7 @@ class GraspPlan:
     opposition: np.ndarray
     normal_balance: np.ndarray
     palm_active: np.ndarray
+    clearance: np.ndarray
     mu: float
     features: ObjectFeatures
     target: Target
@@ -164,6 +176,26 @@ def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int):
                               max_penetration, torsion, travel, standoff, num_edges, min_active, steps, refine)
 
     return jax.jit(run)
+
+
+@functools.lru_cache(maxsize=4)
+def _clearance_fn(n_sweep: int):
+    """jit(clutter field, actions (N, 12), approach m) -> (N,) clearance; the approach with bending fingers open."""
+    hand = robots.inspire_hand()
+    points = hand_points(hand)
+    wrist = wrist_points()
+
+    def one(field, action, approach):
+        h = action[6:]
+        h_open = h.at[:5].set(0.0)  # execution pre-shape: bending DOFs open, thumb rotation as closed
+        return clutter_clearance(hand, points, field, action[:6], h_open, h, approach, n_sweep, wrist, table=True)
+
+    return jax.jit(jax.vmap(one, in_axes=(None, 0, None)))
+
+
+def _with_clearance(c, clear):
+    """The candidate batch with feasibility (and so force closure) also requiring clearance (N,) bool."""
+    return c._replace(feasible=c.feasible & clear, force_closure=c.force_closure & clear)
 
 
 @functools.lru_cache(maxsize=4)
@@ -271,6 +303,7 @@ def plan_grasp(
     config: PlannerConfig = PlannerConfig(),
     seed: int = 0,
     verifier: Callable[[np.ndarray], np.ndarray] | None = None,
+    clutter=None,
 ) -> GraspPlan:
     """The best 12-D grasp action of the target, and the UR5 trajectory reaching it.
 
@@ -283,7 +316,10 @@ def plan_grasp(
     T_world_base: (4, 4) UR5 base (DH frame 0) in the world (default: the
     table scene's). obstacles: optional (points (P, 3), valid (P,)) scene
     cloud for STOMP (default: the depth image above the table, the target
-    included: the transfer to the pre-grasp stays clear of it). verifier: optional callable actions (k, 12) -> success (k,) bool
+    included: the transfer to the pre-grasp stays clear of it). clutter:
+    optional (m, 3) world points of the other objects the hand must keep
+    clear of (default: the depth image above the table outside the target
+    mask). verifier: optional callable actions (k, 12) -> success (k,) bool
     run on the best ``config.verify_top`` ranked candidates before the top 3
     are taken (simulation in the loop). Deterministic for a given ``seed``.
     Raises InputError (bad input), NoGraspError (no feasible force-closure
@@ -301,6 +337,12 @@ def plan_grasp(
     clock.lap("target")
     features = extract_features(target.mask, target.depth, K, T_world_camera, points=target.solid)
     clock.lap("features")
+    clutter = clutter_points(depth, K, T_world_camera, target.mask) if clutter is None else np.asarray(clutter, float)
+    if clutter.ndim != 2 or clutter.shape[1] != 3 or not np.isfinite(clutter).all():
+        raise InputError(f"clutter must be finite (m, 3) world points, got shape {clutter.shape}")
+    cfield = clutter_field(clutter, target.center)
+    clearance = _clearance_fn(config.clutter_sweep)
+    approach = jnp.asarray(config.pregrasp_distance, jnp.float32)
 
     modes = nominal_modes(features, target, T_world_base[:3, 3], _palm_x())
     evaluate = _candidates_fn(config.num_edges, config.min_active, config.closing_steps, config.closing_refine)
@@ -310,6 +352,7 @@ def plan_grasp(
               jnp.asarray(config.approach_travel, f32), jnp.asarray(config.approach_standoff, f32))
     grid, h_grid, pivots = _nominal_grid(modes)
     at_grid = evaluate(target.field, jnp.asarray(grid, f32), jnp.asarray(h_grid, f32), *common, *limits)
+    at_grid = _with_clearance(at_grid, clearance(cfield, at_grid.action, approach) >= config.clutter_margin)
     best_d = int(np.argmax(_grid_score(at_grid)))
     p_d, R_d = grid[best_d, :3], np.asarray(rotvec_to_mat(jnp.asarray(grid[best_d, 3:])))
     pivot = pivots[best_d]
@@ -324,6 +367,9 @@ def plan_grasp(
         jnp.asarray(k_o, f32), *(jnp.asarray(v, f32) for v in _thumb_range(h_grid[best_d, 5], config)),
     )
     batch = evaluate(target.field, poses, h_pre, *common, *limits)
+    clear_m = np.asarray(clearance(cfield, batch.action, approach), dtype=float)
+    blocked = np.asarray(batch.force_closure) & (clear_m < config.clutter_margin)
+    batch = _with_clearance(batch, jnp.asarray(clear_m >= config.clutter_margin))
     clock.lap("candidates", batch.epsilon)
 
     actions = np.asarray(batch.action, dtype=float)
@@ -333,7 +379,8 @@ def plan_grasp(
     if not fc.any():
         best = float(epsilon[feasible].max()) if feasible.any() else float(epsilon.max())
         raise NoGraspError(
-            f"no force-closure candidate among {len(epsilon)} ({int(feasible.sum())} feasible); "
+            f"no force-closure candidate among {len(epsilon)} ({int(feasible.sum())} feasible, "
+            f"{int(blocked.sum())} more blocked by neighbouring objects); "
             f"best epsilon {best:.4g} (mu = {mu})", best_epsilon=best)
     # Reachability of every candidate (a fixed shape: one compile), then the ranked reachable ones.
     reach = np.asarray(_reachable(batch.action, jnp.asarray(T_world_base, f32), config.pregrasp_distance))
@@ -384,6 +431,7 @@ def plan_grasp(
         opposition=np.asarray(batch.intersection.opposition),
         normal_balance=np.asarray(batch.intersection.normal_balance),
         palm_active=np.asarray(batch.closing.palm_active),
+        clearance=clear_m,
         mu=mu,
         features=features,
         target=target,

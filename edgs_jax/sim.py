@@ -52,6 +52,11 @@ from edgs_kernels.ur5 import ur5_ik_nearest
 # Flange at base (0.0, -0.40, 0.50), fingers down: beside the table, out of the overhead camera's view.
 HOME_Q = np.array([4.989, -2.887, 1.142, 0.175, -1.571, 0.276])
 HAND_MAX_RATE = 1.0  # h units per second at speed 1 (about the RH56's 1 s full stroke)
+# Grasp execution (measured on the single-object experiment, 44 trials: 43% success with these,
+# 9% with a 0.2 pre-shape margin and a 0.1 squeeze; the open pre-shape keeps the fingers off the
+# object on the approach, the firmer squeeze stops slip on the lift).
+SQUEEZE = 0.3  # h units the bending DOFs close past h
+PREGRASP_MARGIN = 1.0  # h units the bending DOFs open before the approach (1: fully open)
 _MOVING_RATE = 0.05  # rad/s: a driver joint faster than this is moving
 _REACHED = 0.02  # |h - target| below this counts as the target reached
 _HAND_ACTUATORS = ("little", "ring", "middle", "index", "thumb_bend", "thumb_rotation")
@@ -410,7 +415,7 @@ def joint_path(waypoints, duration: float, period: float = CB3_CONTROL_PERIOD) -
 
 
 def execute_grasp(robot: SimRobot, trajectory, dt: float, h, target: int = 0, lift: float = 0.10,
-                  hold: float = 2.0, squeeze: float = 0.1, pregrasp_margin: float = 0.2,
+                  hold: float = 2.0, squeeze: float = SQUEEZE, pregrasp_margin: float = PREGRASP_MARGIN,
                   close_time: float = 1.0, lift_time: float = 1.0, min_lift_fraction: float = 0.8) -> ExecutionRecord:
     """Follow ``trajectory`` (T, 6) with the hand pre-shaped, close to h (+ squeeze), lift, hold; judge.
 

@@ -13,6 +13,9 @@ The field is the signed Euclidean distance transform of that occupancy on
 a cubic grid with a fixed node count (one compile for every object):
 negative inside, positive outside, accurate to about half a voxel. Its
 interior centroid is the planner's estimate of the centre of mass.
+``clutter_field`` applies the same completion to the rest of the scene (the
+points not on the target) on a fixed cube about the target, for the hand's
+clearance from neighbouring objects.
 """
 
 from __future__ import annotations
@@ -24,6 +27,9 @@ from scipy import ndimage
 from edgs_kernels.sdf import SDFField
 
 PADDING = 0.025  # m of free grid around the object on every side (the closing fingers' approach)
+CLUTTER_HALF_EXTENT = 0.2  # m, half the side of the clutter field's cube about the target
+CLUTTER_NODES = 48  # nodes per axis of the clutter field (voxel 8.5 mm)
+CLUTTER_FLOOR = -0.02  # m, the clutter cube's lowest plane (just below the table)
 
 
 def _grid(points: np.ndarray, nodes: int):
@@ -37,13 +43,19 @@ def _grid(points: np.ndarray, nodes: int):
     return origin, voxel
 
 
-def occupancy(points: np.ndarray, nodes: int):
-    """(inside (n, n, n) bool, origin (3,), voxel) of the extruded object on an n^3 grid."""
-    origin, voxel = _grid(points, nodes)
-    ij = np.floor((points[:, :2] - origin[:2]) / voxel + 0.5).astype(int)
-    ok = np.all((ij >= 0) & (ij < nodes), axis=1)
+def occupancy(points: np.ndarray, nodes: int, origin=None, voxel=None):
+    """(inside (n, n, n) bool, origin (3,), voxel) of the extruded object on an n^3 grid.
+
+    The grid fits the points (plus ``PADDING``) unless ``origin`` and ``voxel`` are given.
+    """
+    if origin is None:
+        origin, voxel = _grid(points, nodes)
+    origin = np.asarray(origin, dtype=float)
     top = np.full((nodes, nodes), -np.inf)
-    np.maximum.at(top, (ij[ok, 0], ij[ok, 1]), points[ok, 2])
+    if len(points):
+        ij = np.floor((points[:, :2] - origin[:2]) / voxel + 0.5).astype(int)
+        ok = np.all((ij >= 0) & (ij < nodes), axis=1)
+        np.maximum.at(top, (ij[ok, 0], ij[ok, 1]), points[ok, 2])
     seen = np.isfinite(top)
     closed = ndimage.binary_closing(seen, structure=np.ones((3, 3), bool)) | seen
     filled = ndimage.maximum_filter(np.where(seen, top, -np.inf), size=3)
@@ -53,15 +65,39 @@ def occupancy(points: np.ndarray, nodes: int):
     return inside, origin, voxel
 
 
-def tabletop_field(points: np.ndarray, nodes: int = 40) -> SDFField:
-    """SDFField (world coordinates, n^3 nodes) of a tabletop object's seen points (m, 3) world."""
-    inside, origin, voxel = occupancy(np.asarray(points, dtype=float), nodes)
-    outside_dist = ndimage.distance_transform_edt(~inside)
-    inside_dist = ndimage.distance_transform_edt(inside)
-    # Nodes on either side of the boundary are half a voxel from it.
-    values = np.where(inside, -(inside_dist - 0.5), outside_dist - 0.5) * voxel
+def _signed(inside: np.ndarray, origin, voxel) -> SDFField:
+    if not inside.any():  # nothing there: every node far outside
+        values = np.full(inside.shape, 1.0)
+    else:
+        outside_dist = ndimage.distance_transform_edt(~inside)
+        inside_dist = ndimage.distance_transform_edt(inside)
+        # Nodes on either side of the boundary are half a voxel from it.
+        values = np.where(inside, -(inside_dist - 0.5), outside_dist - 0.5) * voxel
     return SDFField(jnp.asarray(origin, jnp.float32), jnp.asarray(voxel, jnp.float32),
                     jnp.asarray(values, jnp.float32))
+
+
+def tabletop_field(points: np.ndarray, nodes: int = 40) -> SDFField:
+    """SDFField (world coordinates, n^3 nodes) of a tabletop object's seen points (m, 3) world."""
+    return _signed(*occupancy(np.asarray(points, dtype=float), nodes))
+
+
+def clutter_field(points: np.ndarray, center, half_extent: float = CLUTTER_HALF_EXTENT,
+                  nodes: int = CLUTTER_NODES) -> SDFField:
+    """SDFField of everything else on the table (seen points (m, 3), world) around the target.
+
+    The grid is the cube of ``nodes``^3 nodes, ``2 * half_extent`` m a side,
+    centred above the target's ``center`` (3,) horizontally and starting just
+    below the table; every clutter field has the same shape (one compile).
+    Clutter outside the cube is left out (the hand works inside it). With no
+    points the field is empty (1 m everywhere).
+    """
+    center = np.asarray(center, dtype=float)
+    side = 2.0 * float(half_extent)
+    lower = np.array([center[0] - half_extent, center[1] - half_extent, CLUTTER_FLOOR])
+    voxel = side / (nodes - 1)
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    return _signed(*occupancy(pts, nodes, lower, voxel))
 
 
 def interior_nodes(field: SDFField) -> np.ndarray:

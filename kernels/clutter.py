@@ -1,0 +1,80 @@
+"""Clearance of a grasp candidate from the clutter around its target.
+
+The target's own field decides contacts (``closing``); the other objects of
+the scene are one more distance field (``clutter``, world coordinates). A
+candidate is clear of the clutter when every hand sample point keeps
+``sdf - radius`` above a margin:
+
+- along the final straight approach: the pre-shaped hand at ``n_sweep``
+  offsets from the pre-grasp (``approach`` m back along minus the palm
+  normal) to the grasp pose;
+- at the grasp pose with the fingers closed to h (the closing sweeps the
+  fingers between the two; with both ends clear a thin object between them
+  is the only miss).
+
+With ``table`` the table plane (world z = 0) counts as clutter too along
+the approach (the closed hand's table penetration is the closing's).
+
+Optional ``rigid`` points (fixed in the hand root's frame, each with a
+radius: the arm's wrist behind the hand) are checked along the approach and
+at the grasp too.
+
+One candidate per call; ``jax.vmap`` over candidates.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from edgs_kernels.hand import hand_qpos
+from edgs_kernels.hand_points import HandPoints, points_in_hand
+from edgs_kernels.kinematic_tree import KinematicTree
+from edgs_kernels.kinematics import forward_kinematics
+from edgs_kernels.rotations import rotvec_to_mat
+from edgs_kernels.sdf import SDFField, sdf
+
+
+def _hand_frame_points(hand: KinematicTree, points: HandPoints, h: jnp.ndarray) -> jnp.ndarray:
+    xpos, xquat = forward_kinematics(hand, hand_qpos(hand, h))
+    return points_in_hand(points, xpos, xquat, np.arange(len(points.body)))
+
+
+def clutter_clearance(
+    hand: KinematicTree,
+    points: HandPoints,
+    clutter: SDFField,
+    pose: jnp.ndarray,
+    h_pre: jnp.ndarray,
+    h: jnp.ndarray,
+    approach: jnp.ndarray,
+    n_sweep: int = 5,
+    rigid: tuple | None = None,
+    table: bool = False,
+) -> jnp.ndarray:
+    """() m: the least clearance of the hand from the clutter over the approach and the closed grasp.
+
+    pose: (6,) [position, rotation vector] of the hand root at the grasp
+    (world). h_pre, h: (nu,) pre-shape and closed actuator values.
+    approach: () m of straight approach before the grasp. clutter: field in
+    world coordinates. n_sweep: static number of approach samples (>= 2).
+    rigid: optional (points (W, 3) m in the hand root frame, radii (W,) m).
+    table: static; also keep the approach above the plane z = 0.
+    """
+    dtype = pose.dtype
+    R = rotvec_to_mat(pose[3:])
+    radius = points.radius.astype(dtype)
+    open_local = _hand_frame_points(hand, points, h_pre.astype(dtype))
+    if rigid is not None:
+        open_local = jnp.concatenate([open_local, jnp.asarray(rigid[0], dtype)])
+        radius = jnp.concatenate([radius, jnp.asarray(rigid[1], dtype)])
+    open_pts = open_local @ R.T + pose[None, :3]  # (P, 3) at the grasp
+    closed_pts = _hand_frame_points(hand, points, h.astype(dtype)) @ R.T + pose[None, :3]
+    back = -jnp.linspace(0.0, 1.0, n_sweep, dtype=dtype)[:, None, None] * (approach * R[:, 0])[None, None, :]
+    sweep = (open_pts[None] + back).reshape(-1, 3)  # (n_sweep * P, 3)
+    r_sweep = jnp.tile(radius, n_sweep)
+    c_sweep = jnp.min(sdf(clutter, sweep) - r_sweep)
+    if table:
+        c_sweep = jnp.minimum(c_sweep, jnp.min(sweep[:, 2] - r_sweep))
+    c_closed = jnp.min(sdf(clutter, closed_pts) - points.radius.astype(dtype))
+    return jnp.minimum(c_sweep, c_closed)
