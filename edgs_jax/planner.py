@@ -45,7 +45,7 @@ from edgs_jax.objects.materials import MATERIALS
 from edgs_jax.scene import UR5_BASE_POSE
 from edgs_jax.tabletop_field import clutter_field
 from edgs_kernels.candidates import affordance, evaluate_batch
-from edgs_kernels.clutter import clutter_clearance
+from edgs_kernels.clutter import approach_table_clearance, clutter_clearance
 from edgs_kernels.closing import placed_field
 from edgs_kernels.hand_points import hand_points
 from edgs_kernels.rotations import mat_to_rotvec, quat_to_mat, rotvec_to_mat
@@ -80,9 +80,11 @@ class PlannerConfig:
     pose (the hand slides along its palm normal until it first touches);
     approach_standoff: m it then stops short of that touch.
     pregrasp_distance: m the wrist backs off along the approach before the
-    final straight move. clutter_margin: m the hand and wrist keep from the
-    other objects (and the table) along that approach and when closed
-    (``kernels.clutter``);
+    final straight move. nominal_tries: how many nominal poses (the best
+    of distinct mode/pinch-direction groups) are sampled about in turn until
+    one yields force closure. clutter_margin: m the hand and wrist keep from the
+    other objects along that approach and when closed, table_margin: m the
+    open hand keeps above the table on that approach (``kernels.clutter``);
     clutter_sweep: samples of the approach it checks. top_k: candidates given to motion planning.
     verify_top: how many ranked candidates a ``verifier`` checks (if given).
     """
@@ -101,7 +103,9 @@ class PlannerConfig:
     approach_travel: float = 0.03
     approach_standoff: float = 0.0
     clutter_margin: float = 0.005
+    table_margin: float = 0.0
     clutter_sweep: int = 5
+    nominal_tries: int = 3
     top_k: int = 3
     verify_top: int = 16
     stomp: StompConfig = StompConfig()
@@ -125,8 +129,9 @@ class GraspPlan:
     opposition, normal_balance: (N,) the contacts' descriptors (``kernels.intersection``).
     palm_active: (N,) the palm touches (a passive sixth contact in the wrench set).
     clearance: (N,) m, least distance of the hand (and the wrist behind it)
-    from the other objects and the table over the final approach, and from
-    the other objects at the closed grasp (feasible needs >= clutter_margin).
+    from the other objects over the final approach and at the closed grasp;
+    table_clearance: (N,) m, its least height above the table on the
+    approach (feasible needs clutter_margin and table_margin).
     features, target: the DGCG inputs. timings: stage -> seconds.
     """
 
@@ -153,6 +158,7 @@ class GraspPlan:
     normal_balance: np.ndarray
     palm_active: np.ndarray
     clearance: np.ndarray
+    table_clearance: np.ndarray
     mu: float
     features: ObjectFeatures
     target: Target
@@ -180,7 +186,8 @@ def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int):
 
 @functools.lru_cache(maxsize=4)
 def _clearance_fn(n_sweep: int):
-    """jit(clutter field, actions (N, 12), approach m) -> (N,) clearance; the approach with bending fingers open."""
+    """jit(clutter field, actions (N, 12), approach m) -> (N,) clearance from the other objects, (N,) height
+    above the table on the approach; the approach with the bending fingers open."""
     hand = robots.inspire_hand()
     points = hand_points(hand)
     wrist = wrist_points()
@@ -188,9 +195,17 @@ def _clearance_fn(n_sweep: int):
     def one(field, action, approach):
         h = action[6:]
         h_open = h.at[:5].set(0.0)  # execution pre-shape: bending DOFs open, thumb rotation as closed
-        return clutter_clearance(hand, points, field, action[:6], h_open, h, approach, n_sweep, wrist, table=True)
+        objects = clutter_clearance(hand, points, field, action[:6], h_open, h, approach, n_sweep, wrist)
+        table = approach_table_clearance(hand, points, action[:6], h_open, approach, n_sweep, wrist)
+        return objects, table
 
     return jax.jit(jax.vmap(one, in_axes=(None, 0, None)))
+
+
+def _clear(clearances, config) -> np.ndarray:
+    """(N,) bool: clear of the other objects by ``clutter_margin`` and above the table on the approach."""
+    objects_m, table_m = (np.asarray(a) for a in clearances)
+    return (objects_m >= config.clutter_margin) & (table_m >= config.table_margin)
 
 
 def _with_clearance(c, clear):
@@ -229,6 +244,7 @@ def _palm_x() -> float:
 _GRID_X = (0.0,)  # the guarded approach searches along the palm normal
 _GRID_Z = (-0.04, -0.02, 0.0, 0.02, 0.04)
 _GRID_THUMB = (0.2, 0.45, 0.7, 0.95)
+_GROUP_ROWS = len(_GRID_X) * len(_GRID_Z) * len(_GRID_THUMB)  # grid rows of one (mode, pinch direction)
 
 
 def _nominal_grid(modes):
@@ -352,24 +368,35 @@ def plan_grasp(
               jnp.asarray(config.approach_travel, f32), jnp.asarray(config.approach_standoff, f32))
     grid, h_grid, pivots = _nominal_grid(modes)
     at_grid = evaluate(target.field, jnp.asarray(grid, f32), jnp.asarray(h_grid, f32), *common, *limits)
-    at_grid = _with_clearance(at_grid, clearance(cfield, at_grid.action, approach) >= config.clutter_margin)
-    best_d = int(np.argmax(_grid_score(at_grid)))
-    p_d, R_d = grid[best_d, :3], np.asarray(rotvec_to_mat(jnp.asarray(grid[best_d, 3:])))
-    pivot = pivots[best_d]
-    k_o = float(affordance(jax.tree.map(lambda a: a[best_d], at_grid)))
-    nominal = grid[best_d]
-    clock.lap("affordance")
-
+    at_grid = _with_clearance(at_grid, _clear(clearance(cfield, at_grid.action, approach), config))
     key = jax.random.PRNGKey(seed)
     k_sample, k_motion = jax.random.split(key)
-    poses, h_pre = _sample_fn(config.num_candidates)(
-        k_sample, jnp.asarray(p_d, f32), jnp.asarray(R_d, f32), jnp.asarray(pivot, f32), jnp.asarray(config.sigma, f32),
-        jnp.asarray(k_o, f32), *(jnp.asarray(v, f32) for v in _thumb_range(h_grid[best_d, 5], config)),
-    )
-    batch = evaluate(target.field, poses, h_pre, *common, *limits)
-    clear_m = np.asarray(clearance(cfield, batch.action, approach), dtype=float)
-    blocked = np.asarray(batch.force_closure) & (clear_m < config.clutter_margin)
-    batch = _with_clearance(batch, jnp.asarray(clear_m >= config.clutter_margin))
+    # Sampling about the best nominal pose D; where it yields no force closure, about the best pose
+    # of the next (mode, pinch direction) group, up to ``nominal_tries`` (same shapes: no recompile).
+    group = np.arange(len(grid)) // _GROUP_ROWS
+    order_d, seen = [], set()
+    for i in np.argsort(-_grid_score(at_grid), kind="stable"):
+        if group[i] not in seen:
+            seen.add(group[i])
+            order_d.append(int(i))
+    clock.lap("affordance", at_grid.epsilon)
+    for attempt, best_d in enumerate(order_d[: max(1, config.nominal_tries)]):
+        p_d, R_d = grid[best_d, :3], np.asarray(rotvec_to_mat(jnp.asarray(grid[best_d, 3:])))
+        pivot = pivots[best_d]
+        k_o = float(affordance(jax.tree.map(lambda a, i=best_d: a[i], at_grid)))
+        nominal = grid[best_d]
+        poses, h_pre = _sample_fn(config.num_candidates)(
+            jax.random.fold_in(k_sample, attempt) if attempt else k_sample, jnp.asarray(p_d, f32),
+            jnp.asarray(R_d, f32), jnp.asarray(pivot, f32), jnp.asarray(config.sigma, f32), jnp.asarray(k_o, f32),
+            *(jnp.asarray(v, f32) for v in _thumb_range(h_grid[best_d, 5], config)),
+        )
+        batch = evaluate(target.field, poses, h_pre, *common, *limits)
+        objects_m, table_m = (np.asarray(a, dtype=float) for a in clearance(cfield, batch.action, approach))
+        clear = _clear((objects_m, table_m), config)
+        blocked = np.asarray(batch.force_closure) & ~clear
+        batch = _with_clearance(batch, jnp.asarray(clear))
+        if np.asarray(batch.force_closure).any():
+            break
     clock.lap("candidates", batch.epsilon)
 
     actions = np.asarray(batch.action, dtype=float)
@@ -431,7 +458,8 @@ def plan_grasp(
         opposition=np.asarray(batch.intersection.opposition),
         normal_balance=np.asarray(batch.intersection.normal_balance),
         palm_active=np.asarray(batch.closing.palm_active),
-        clearance=clear_m,
+        clearance=objects_m,
+        table_clearance=table_m,
         mu=mu,
         features=features,
         target=target,

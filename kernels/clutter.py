@@ -12,8 +12,8 @@ candidate is clear of the clutter when every hand sample point keeps
   fingers between the two; with both ends clear a thin object between them
   is the only miss).
 
-With ``table`` the table plane (world z = 0) counts as clutter too along
-the approach (the closed hand's table penetration is the closing's).
+``approach_table_clearance`` is the same sweep against the table plane
+(world z = 0); the closed hand's table penetration is the closing's.
 
 Optional ``rigid`` points (fixed in the hand root's frame, each with a
 radius: the arm's wrist behind the hand) are checked along the approach and
@@ -40,6 +40,20 @@ def _hand_frame_points(hand: KinematicTree, points: HandPoints, h: jnp.ndarray) 
     return points_in_hand(points, xpos, xquat, np.arange(len(points.body)))
 
 
+def _approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid):
+    """(points (n_sweep * P, 3) world, radii) of the pre-shaped hand from the pre-grasp to the grasp."""
+    dtype = pose.dtype
+    R = rotvec_to_mat(pose[3:])
+    radius = points.radius.astype(dtype)
+    local = _hand_frame_points(hand, points, h_pre.astype(dtype))
+    if rigid is not None:
+        local = jnp.concatenate([local, jnp.asarray(rigid[0], dtype)])
+        radius = jnp.concatenate([radius, jnp.asarray(rigid[1], dtype)])
+    at_grasp = local @ R.T + pose[None, :3]  # (P, 3)
+    back = -jnp.linspace(0.0, 1.0, n_sweep, dtype=dtype)[:, None, None] * (approach * R[:, 0])[None, None, :]
+    return (at_grasp[None] + back).reshape(-1, 3), jnp.tile(radius, n_sweep)
+
+
 def clutter_clearance(
     hand: KinematicTree,
     points: HandPoints,
@@ -50,7 +64,6 @@ def clutter_clearance(
     approach: jnp.ndarray,
     n_sweep: int = 5,
     rigid: tuple | None = None,
-    table: bool = False,
 ) -> jnp.ndarray:
     """() m: the least clearance of the hand from the clutter over the approach and the closed grasp.
 
@@ -59,22 +72,30 @@ def clutter_clearance(
     approach: () m of straight approach before the grasp. clutter: field in
     world coordinates. n_sweep: static number of approach samples (>= 2).
     rigid: optional (points (W, 3) m in the hand root frame, radii (W,) m).
-    table: static; also keep the approach above the plane z = 0.
     """
     dtype = pose.dtype
+    sweep, r_sweep = _approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid)
     R = rotvec_to_mat(pose[3:])
-    radius = points.radius.astype(dtype)
-    open_local = _hand_frame_points(hand, points, h_pre.astype(dtype))
-    if rigid is not None:
-        open_local = jnp.concatenate([open_local, jnp.asarray(rigid[0], dtype)])
-        radius = jnp.concatenate([radius, jnp.asarray(rigid[1], dtype)])
-    open_pts = open_local @ R.T + pose[None, :3]  # (P, 3) at the grasp
     closed_pts = _hand_frame_points(hand, points, h.astype(dtype)) @ R.T + pose[None, :3]
-    back = -jnp.linspace(0.0, 1.0, n_sweep, dtype=dtype)[:, None, None] * (approach * R[:, 0])[None, None, :]
-    sweep = (open_pts[None] + back).reshape(-1, 3)  # (n_sweep * P, 3)
-    r_sweep = jnp.tile(radius, n_sweep)
     c_sweep = jnp.min(sdf(clutter, sweep) - r_sweep)
-    if table:
-        c_sweep = jnp.minimum(c_sweep, jnp.min(sweep[:, 2] - r_sweep))
     c_closed = jnp.min(sdf(clutter, closed_pts) - points.radius.astype(dtype))
     return jnp.minimum(c_sweep, c_closed)
+
+
+def approach_table_clearance(
+    hand: KinematicTree,
+    points: HandPoints,
+    pose: jnp.ndarray,
+    h_pre: jnp.ndarray,
+    approach: jnp.ndarray,
+    n_sweep: int = 5,
+    rigid: tuple | None = None,
+) -> jnp.ndarray:
+    """() m: the least height of the pre-shaped hand (and ``rigid``) above the table z = 0 on the approach.
+
+    Arguments as ``clutter_clearance``; negative when the open hand would
+    scrape the table on its way in.
+    """
+    sweep, r_sweep = _approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid)
+    return jnp.min(sweep[:, 2] - r_sweep)
+

@@ -6,7 +6,10 @@ import numpy as np
 
 from edgs_jax import robots
 from edgs_jax.tabletop_field import clutter_field
-from edgs_kernels.clutter import clutter_clearance
+from edgs_kernels.clutter import approach_table_clearance, clutter_clearance
+from edgs_kernels.hand import hand_qpos
+from edgs_kernels.hand_points import points_in_hand
+from edgs_kernels.kinematics import forward_kinematics
 from edgs_kernels.hand_points import hand_points
 from edgs_kernels.rotations import rotvec_to_mat
 from edgs_kernels.sdf import sdf
@@ -53,23 +56,25 @@ def test_hand_clearance_sees_the_box_on_the_approach_and_after_closing():
     assert float(fn(through, open_h, open_h, f32(0.12))) < 0.0  # the approach sweeps through the box
 
 
-def test_table_counts_on_the_approach_only_when_asked():
+def test_table_clearance_of_the_approach():
     hand = robots.inspire_hand()
     pts = hand_points(hand)
-    field = clutter_field(np.zeros((0, 3)), CENTRE)
     f32 = jnp.float32
     open_h = jnp.zeros(6, f32)
-    # Palm facing down (hand x = -z world), fingers along +x world, 5 cm above the table: the approach
-    # from 8 cm higher is clear; the same pose 1 cm above the table puts the palm's back into it.
+    # Palm facing down, the approach from 8 cm higher: clear 10 cm above the table; 5 mm above it
+    # the fingers' capsules (radius > 5 mm) reach into it. Exact against the lowest sample point.
     down = jnp.asarray([0.0, np.pi / 2, 0.0], f32)  # a quarter turn about y: the palm normal (hand x) -> -z
     assert float(rotvec_to_mat(down)[2, 0]) < -0.99
-    high = jnp.concatenate([jnp.asarray([0.0, 0.0, 0.10], f32), down])
-    low = jnp.concatenate([jnp.asarray([0.0, 0.0, 0.005], f32), down])
-    for table, expect_low in ((False, True), (True, False)):
-        fn = jax.jit(lambda pose, t=table: clutter_clearance(hand, pts, field, pose, open_h, open_h, f32(0.08),
-                                                             table=t))
-        assert float(fn(high)) > 0.0
-        assert (float(fn(low)) > 0.0) == expect_low
+    fn = jax.jit(lambda pose: approach_table_clearance(hand, pts, pose, open_h, f32(0.08)))
+    for height in (0.10, 0.005):
+        pose = jnp.concatenate([jnp.asarray([0.0, 0.0, height], f32), down])
+        local = np.asarray(points_in_hand(pts, *forward_kinematics(hand, hand_qpos(hand, open_h)),
+                                          np.arange(len(pts.body))))
+        world = local @ np.asarray(rotvec_to_mat(down)).T + np.array([0.0, 0.0, height])
+        expected = float(np.min(world[:, 2] - np.asarray(pts.radius)))  # the grasp end is the lowest
+        assert abs(float(fn(pose)) - expected) < 1e-6
+    assert float(fn(jnp.concatenate([jnp.asarray([0.0, 0.0, 0.10], f32), down]))) > 0.0
+    assert float(fn(jnp.concatenate([jnp.asarray([0.0, 0.0, 0.005], f32), down]))) < 0.0
 
 
 def test_wrist_points_ride_on_the_wrist_geoms_at_any_arm_pose():
