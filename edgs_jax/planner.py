@@ -53,6 +53,9 @@ from edgs_kernels.sampling import flip_pinch, sample_wrist_poses
 from edgs_kernels.stomp import StompConfig
 
 DEFAULT_MU = 0.5  # friction when neither mu nor a material is given (plastic)
+# m between the hand's sample points in the clutter check: coarser than the closing's 3 mm (the
+# check keeps a 5 mm margin and samples the approach every 2 cm; a flat neighbour is seen exactly).
+CLEARANCE_SPACING = 0.008
 
 
 def default_base_pose() -> np.ndarray:
@@ -189,7 +192,7 @@ def _clearance_fn(n_sweep: int):
     """jit(clutter field, actions (N, 12), approach m) -> (N,) clearance from the other objects, (N,) height
     above the table on the approach; the approach with the bending fingers open."""
     hand = robots.inspire_hand()
-    points = hand_points(hand)
+    points = hand_points(hand, capsule_spacing=CLEARANCE_SPACING, box_spacing=2 * CLEARANCE_SPACING)
     wrist = wrist_points()
 
     def one(field, action, approach):

@@ -58,19 +58,21 @@ class Attempt:
     extra: dict = field(default_factory=dict)
 
 
-def attempt(scene: Scene, target: int, key: str, seed: int, config: PlannerConfig, mask_fn=None) -> Attempt:
+def attempt(scene: Scene, target: int, key: str, seed: int, config: PlannerConfig, mask_fn=None,
+            verify: bool = False) -> Attempt:
     """One grasp attempt on object ``target`` (index into ``scene.objects``).
 
     mask_fn: optional observation -> (mask, extra dict) (e.g. RERE on a
-    request); default the ground-truth mask. Returns the attempt record;
+    request); default the ground-truth mask. verify: the planner checks its
+    ranked candidates in simulation first (``run_request(verify=True)``). Returns the attempt record;
     the robot (with the scene's final state) is returned by ``attempt_with_robot``.
     """
-    record, robot = attempt_with_robot(scene, target, key, seed, config, mask_fn)
+    record, robot = attempt_with_robot(scene, target, key, seed, config, mask_fn, verify)
     robot.close()
     return record
 
 
-def attempt_with_robot(scene, target, key, seed, config, mask_fn=None):
+def attempt_with_robot(scene, target, key, seed, config, mask_fn=None, verify: bool = False):
     """``attempt``, also returning the ``SimRobot`` (the scene's final state): ``pipeline.run_request``
     on the robot's rendered frame with the mask (ground truth or ``mask_fn``'s) and the target's friction."""
     t0 = time.perf_counter()
@@ -89,7 +91,7 @@ def attempt_with_robot(scene, target, key, seed, config, mask_fn=None):
             record.cause = "grounding"
             return record, robot
         _record_result(record, run_request(obs, mask=mask, robot=robot, target=target, mu=obj.mu, config=config,
-                                           seed=seed))
+                                           seed=seed, verify=verify))
     except EdgsError as exc:
         record.cause, record.extra["error"] = type(exc).__name__, str(exc)
     finally:

@@ -126,6 +126,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--quick", action="store_true", help="2 trials per category, 512 candidates")
     parser.add_argument("--trials", type=int, default=10, help="trials per category")
     parser.add_argument("--json", help="write the results here (resumes from PATH.partial)")
+    parser.add_argument("--verify", action="store_true",
+                        help="the planner verifies its ranked candidates in simulation before choosing")
     args = parser.parse_args(argv)
     T.setup()
     per_category = 2 if args.quick else args.trials
@@ -144,13 +146,13 @@ def main(argv=None) -> dict:
         else:
             target = int(rng.integers(len(scene.objects)))
             record = T.attempt(scene, target, key, int(rng.integers(1 << 30)), config,
-                               mask_fn=rere_mask_fn(scene, target, entries, rng))
+                               mask_fn=rere_mask_fn(scene, target, entries, rng), verify=args.verify)
             record.extra["objects"] = len(scene.objects)
         journal.add(record)
         T.progress(len(journal.records), total, record, start)
     summary = summarise(journal.records)
     print_table(summary, args.seed)
-    result = {"experiment": "application", "seed": args.seed, "quick": args.quick,
+    result = {"experiment": "application", "seed": args.seed, "quick": args.quick, "verify": args.verify,
               "success_rate": summary["overall"], **summary, "paper": {**PAPER, "overall": PAPER_OVERALL},
               "trials": [r.__dict__ for r in journal.records]}
     journal.finish(args.json, result)

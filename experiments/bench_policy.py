@@ -75,15 +75,15 @@ def candidate_throughput(obs, mu, sizes, seed: int) -> list[dict]:
     target = plan.target
     p, R, g = plan.nominal[:3], np.asarray(rotvec_to_mat(jnp.asarray(plan.nominal[3:]))), plan.pivot
     f32 = jnp.float32
-    sample = planner._sample_fn(CHUNK)
     evaluate = planner._candidates_fn(config.num_edges, config.min_active, config.closing_steps, config.closing_refine)
     common = (jnp.asarray(mu, f32), jnp.asarray(target.center, f32), jnp.asarray(target.torque_scale, f32),
               jnp.asarray(config.max_penetration, f32), jnp.asarray(config.torsion, f32),
               jnp.asarray(config.approach_travel, f32), jnp.asarray(config.approach_standoff, f32))
 
     def run(n: int, key):
-        fc = 0
-        for k in jax.random.split(key, n // CHUNK):
+        fc, chunk = 0, min(CHUNK, n)  # N below one chunk: one call of N (its own compile, warmed first)
+        sample = planner._sample_fn(chunk)
+        for k in jax.random.split(key, n // chunk):
             poses, h_pre = sample(k, jnp.asarray(p, f32), jnp.asarray(R, f32), jnp.asarray(g, f32),
                                   jnp.asarray(config.sigma, f32), f32(plan.affordance), f32(0.3), f32(1.0))
             out = evaluate(target.field, poses, h_pre, *common)
@@ -95,7 +95,8 @@ def candidate_throughput(obs, mu, sizes, seed: int) -> list[dict]:
     cold = time.perf_counter() - t
     rows = []
     for n in sizes:
-        n = max(CHUNK, n)
+        if n < CHUNK:
+            run(n, jax.random.PRNGKey(seed))  # compile that size before timing it
         t = time.perf_counter()
         fc = run(n, jax.random.PRNGKey(seed + n))
         dt = time.perf_counter() - t

@@ -51,7 +51,7 @@ def _remaining(robot, scene: T.Scene, keep: list[int]) -> T.Scene:
     return T.Scene(objects=tuple(placements))
 
 
-def run_scene(index: int, scene: T.Scene, rng, config, tries: int, journal, start, total):
+def run_scene(index: int, scene: T.Scene, rng, config, tries: int, journal, start, total, verify: bool = False):
     """Clears one scene; returns its attempt records (also appended to the journal).
 
     A scene is the unit of resumption: a finished scene's records are reused,
@@ -72,7 +72,7 @@ def run_scene(index: int, scene: T.Scene, rng, config, tries: int, journal, star
         name = scene.objects[k].name
         tried[name] = tried.get(name, 0) + 1
         record, robot = T.attempt_with_robot(scene, k, f"{prefix}{name}/{tried[name]}", int(rng.integers(1 << 30)),
-                                             config)
+                                             config, verify=verify)
         record.extra["objects_left"] = len(scene.objects)
         keep = [j for j in range(len(scene.objects)) if not (j == k and record.success)]
         scene = _remaining(robot, scene, keep)
@@ -92,6 +92,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--scenes", type=int, default=10)
     parser.add_argument("--tries", type=int, default=2, help="attempts per object at most")
     parser.add_argument("--json", help="write the results here (resumes from PATH.partial)")
+    parser.add_argument("--verify", action="store_true",
+                        help="the planner verifies its ranked candidates in simulation before choosing")
     args = parser.parse_args(argv)
     T.setup()
     n_scenes = 2 if args.quick else args.scenes
@@ -105,7 +107,7 @@ def main(argv=None) -> dict:
     for i, n in enumerate(sizes):
         rng = np.random.default_rng([args.seed, i])  # per scene, so a resumed run draws the same scenes
         scene = _clutter(rng, int(n))
-        records = run_scene(i, scene, rng, config, args.tries, journal, start, total)
+        records = run_scene(i, scene, rng, config, args.tries, journal, start, total, args.verify)
         per_scene.append({"scene": i, "objects": len(scene.objects), "attempts": len(records),
                           "successes": int(sum(r.success for r in records))})
 
@@ -119,7 +121,7 @@ def main(argv=None) -> dict:
     cleared = sum(s["successes"] == s["objects"] for s in per_scene)
     print(f"scenes cleared: {cleared} of {n_scenes}; failure causes: {T.causes(records)}")
     result = {
-        "experiment": "object_by_object", "seed": args.seed, "quick": args.quick, "success_rate": rate,
+        "experiment": "object_by_object", "seed": args.seed, "quick": args.quick, "verify": args.verify, "success_rate": rate,
         "attempts": len(records), "successes": int(sum(r.success for r in records)), "scenes": per_scene,
         "failure_causes": T.causes(records), "paper": PAPER_ROWS, "trials": [r.__dict__ for r in records],
     }

@@ -54,6 +54,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--quick", action="store_true", help="1 pose per object, 512 candidates")
     parser.add_argument("--poses", type=int, default=8)
     parser.add_argument("--json", help="write the results here (resumes from PATH.partial)")
+    parser.add_argument("--verify", action="store_true",
+                        help="the planner verifies its ranked candidates in simulation before choosing")
     args = parser.parse_args(argv)
     T.setup()
     poses = 1 if args.quick else args.poses
@@ -64,7 +66,7 @@ def main(argv=None) -> dict:
     for i, (key, _, scene, seed) in enumerate(todo, 1):
         if journal.done(key):
             continue
-        record = T.attempt(T.settle_scene(scene), 0, key, seed, config)
+        record = T.attempt(T.settle_scene(scene), 0, key, seed, config, verify=args.verify)
         journal.add(record)
         T.progress(i, len(todo), record, start)
 
@@ -80,7 +82,7 @@ def main(argv=None) -> dict:
     print(f"{'ours (sim)':14s}{_row(ours)}{mean:8.1f}%")
     print(f"failure causes: {T.causes(records)}")
     result = {
-        "experiment": "single_object", "seed": args.seed, "quick": args.quick, "poses": poses,
+        "experiment": "single_object", "seed": args.seed, "quick": args.quick, "verify": args.verify, "poses": poses,
         "success_rate": T.rate(records), "mean_object_success": mean / 100,
         "per_object": per_object, "failure_causes": T.causes(records),
         "paper": {"columns": PAPER_COLUMNS, "rows": PAPER_ROWS, "edgs_mean": PAPER_MEAN},
