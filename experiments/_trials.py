@@ -16,6 +16,7 @@ run resumes where it stopped (``--json`` path + ``.partial``).
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
@@ -27,6 +28,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from edgs_jax import enable_compilation_cache  # noqa: E402  (sets XLA's log level before jax loads)
 
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from edgs_jax import objects  # noqa: E402
@@ -37,6 +39,7 @@ from edgs_jax.execution import sim_envelope as envelope  # noqa: E402,F401
 from edgs_jax.pipeline import run_request  # noqa: E402
 from edgs_jax.planner import PlannerConfig, plan_grasp  # noqa: E402,F401
 from edgs_jax.scene import ObjectPlacement, Scene, settle_scene  # noqa: E402,F401
+from edgs_kernels.rotations import rotvec_to_mat  # noqa: E402
 
 CAUSES = ("no candidate", "ik", "grounding", "safety", "collision", "missed", "slip")
 _STATUS_CAUSES = {"no_grasp": "no candidate", "unreachable": "ik"}
@@ -102,7 +105,14 @@ def attempt_with_robot(scene, target, key, seed, config, mask_fn=None, verify: b
 def _record_result(record: Attempt, result) -> None:
     """Fills the attempt from a ``RequestResult``: epsilon, planning time, verdict or cause."""
     if result.plan is not None:
-        record.epsilon, record.plan_seconds = result.plan.best_epsilon, result.plan.timings["total"]
+        plan = result.plan
+        record.epsilon, record.plan_seconds = plan.best_epsilon, plan.timings["total"]
+        b = int(plan.top3_index[plan.best])
+        record.extra.update(  # the chosen grasp, for the failure analysis
+            action=[round(float(v), 5) for v in plan.action],
+            approach_z=round(float(rotvec_to_mat(jnp.asarray(plan.action[3:6]))[2, 0]), 4),  # palm normal, world z
+            fingers=int(plan.contact_active[b].sum()), palm=bool(plan.palm_active[b]),
+            opposition=round(float(plan.opposition[b]), 4), force_closure=int(plan.force_closure.sum()))
     if result.status in _STATUS_CAUSES:
         record.cause, record.extra["error"] = _STATUS_CAUSES[result.status], result.message
     elif result.execution is None:  # the timed path broke the safety envelope: nothing moved
@@ -162,3 +172,20 @@ def rate(records) -> float:
 
 def setup() -> None:
     enable_compilation_cache()
+
+
+def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
+    """The grasping experiments' shared options: --seed, --quick, --json, --verify."""
+    p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quick", action="store_true", help=quick_help)
+    p.add_argument("--json", help="write the results here (resumes from PATH.partial)")
+    p.add_argument("--verify", action="store_true",
+                   help="the planner verifies its ranked candidates in simulation before choosing")
+    return p
+
+
+def planner_config(quick: bool) -> PlannerConfig:
+    """The planner settings of an experiment: 512 candidates for --quick, else the defaults."""
+    return PlannerConfig(num_candidates=512) if quick else PlannerConfig()
+

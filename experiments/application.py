@@ -19,7 +19,6 @@ beside ours.
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
@@ -121,17 +120,12 @@ def print_table(summary: dict, seed: int) -> None:
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--quick", action="store_true", help="2 trials per category, 512 candidates")
+    parser = T.parser(__doc__, "2 trials per category, 512 candidates")
     parser.add_argument("--trials", type=int, default=10, help="trials per category")
-    parser.add_argument("--json", help="write the results here (resumes from PATH.partial)")
-    parser.add_argument("--verify", action="store_true",
-                        help="the planner verifies its ranked candidates in simulation before choosing")
     args = parser.parse_args(argv)
     T.setup()
     per_category = 2 if args.quick else args.trials
-    config = T.PlannerConfig(num_candidates=512 if args.quick else T.PlannerConfig().num_candidates)
+    config = T.planner_config(args.quick)
     entries = {e.name: e for e in lx.default_entries()}
     journal = T.Journal(args.json)
     start, total = time.perf_counter(), per_category * len(CATEGORIES)

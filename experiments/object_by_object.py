@@ -15,7 +15,6 @@ robot, other hands and scenes) is printed beside ours for reference.
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
@@ -86,20 +85,15 @@ def run_scene(index: int, scene: T.Scene, rng, config, tries: int, journal, star
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--quick", action="store_true", help="2 scenes of 3-4 objects, 512 candidates")
+    parser = T.parser(__doc__, "2 scenes of 3-4 objects, 512 candidates")
     parser.add_argument("--scenes", type=int, default=10)
     parser.add_argument("--tries", type=int, default=2, help="attempts per object at most")
-    parser.add_argument("--json", help="write the results here (resumes from PATH.partial)")
-    parser.add_argument("--verify", action="store_true",
-                        help="the planner verifies its ranked candidates in simulation before choosing")
     args = parser.parse_args(argv)
     T.setup()
     n_scenes = 2 if args.quick else args.scenes
     sizes = np.random.default_rng(args.seed).integers(3, 5, n_scenes) if args.quick else \
         np.random.default_rng(args.seed).integers(5, 9, n_scenes)
-    config = T.PlannerConfig(num_candidates=512 if args.quick else T.PlannerConfig().num_candidates)
+    config = T.planner_config(args.quick)
     journal = T.Journal(args.json)
     start = time.perf_counter()
     total = int(np.sum(sizes) * 1.3)

@@ -12,7 +12,6 @@ other hands) are printed beside ours for reference.
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
@@ -49,17 +48,12 @@ def _row(values):
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--quick", action="store_true", help="1 pose per object, 512 candidates")
+    parser = T.parser(__doc__, "1 pose per object, 512 candidates")
     parser.add_argument("--poses", type=int, default=8)
-    parser.add_argument("--json", help="write the results here (resumes from PATH.partial)")
-    parser.add_argument("--verify", action="store_true",
-                        help="the planner verifies its ranked candidates in simulation before choosing")
     args = parser.parse_args(argv)
     T.setup()
     poses = 1 if args.quick else args.poses
-    config = T.PlannerConfig(num_candidates=512 if args.quick else 1024)
+    config = T.planner_config(args.quick)
     journal = T.Journal(args.json)
     todo = list(trials(args.seed, poses))
     start = time.perf_counter()
