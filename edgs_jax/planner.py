@@ -104,7 +104,7 @@ class PlannerConfig:
     field_nodes: int = 40
     pregrasp_distance: float = 0.08
     approach_travel: float = 0.03
-    approach_standoff: float = 0.0
+    approach_standoff: float = 0.005
     clutter_margin: float = 0.005
     table_margin: float = 0.0
     clutter_sweep: int = 5

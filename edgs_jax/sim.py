@@ -248,7 +248,10 @@ class SimRobot(Robot):
             self.model.actuator_forcerange[self._hand_act] = self._hand_forcerange * force[:, None]
 
     def wait_until_settled(self, timeout: float = 3.0, poll_s: float = 0.01, stable_s: float = 0.1) -> HandState:
-        """Steps the simulation until no hand DOF moves and h has been still for ``stable_s`` (sim) s."""
+        """Steps the simulation until no hand DOF moves and h has been still for ``stable_s`` (sim) s.
+
+        A DOF at its force threshold (``HandStatus.FORCE_REACHED``) counts as still.
+        """
         self._require_open()
         start, still_since, last = self.time, self.time, self.hand_state().h
         while True:
@@ -256,7 +259,10 @@ class SimRobot(Robot):
             state = self.hand_state()
             moving = [HAND_DOF_NAMES[i] for i, s in enumerate(state.status) if s in (HandStatus.GRASPING,
                                                                                      HandStatus.RELEASING)]
-            if moving or np.abs(state.h - last).max() > 1e-3 or np.any(self._hand_ref != self._hand_target):
+            # A DOF stopped at its force threshold (touching) counts as still even while the object it
+            # presses on creeps under the soft contact, as the real hand reports it (status 3).
+            drift = np.where(np.asarray(state.status) == HandStatus.FORCE_REACHED, 0.0, np.abs(state.h - last))
+            if moving or drift.max() > 1e-3 or np.any(self._hand_ref != self._hand_target):
                 still_since, last = self.time, state.h
             elif self.time - still_since >= stable_s:
                 return state
