@@ -121,6 +121,7 @@ def _record_result(record: Attempt, result) -> None:
         ex = result.execution
         record.success, record.cause, record.lift_height = ex.success, ex.cause, ex.lift_height
         record.extra["collisions"] = [list(c) for c in ex.collisions][:4]
+        record.extra.update(approach_push=round(float(ex.approach_push), 5), slip_m=round(float(ex.slip), 5))
 
 
 class Journal:
