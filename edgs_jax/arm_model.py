@@ -109,17 +109,9 @@ def _capsules(with_hand: bool, h: tuple[float, ...]) -> ArmCapsules:
         else:
             hand_rows.setdefault(group, []).append(row)
     rows += [_merge(parts) for parts in hand_rows.values()]
-    fa, pa, fb, pb, rad = zip(*rows)
-    return ArmCapsules(
-        frame_a=np.asarray(fa, np.int32),
-        p_a=np.asarray(pa, np.float64),
-        frame_b=np.asarray(fb, np.int32),
-        p_b=np.asarray(pb, np.float64),
-        radius=np.asarray(rad, np.float64),
-        # The shoulder (DH frame 1) turns about the base's vertical axis: with the base upright on the
-        # table its height never changes, so it is not checked against the table.
-        check_table=np.asarray(fa) != 1,
-    )
+    # The shoulder (DH frame 1) turns about the base's vertical axis: with the base upright on the
+    # table its height never changes, so it is not checked against the table.
+    return ArmCapsules.from_rows(rows, check_table=[row[0] != 1 for row in rows])
 
 
 def ur5_capsules(with_hand: bool = True, h=None) -> ArmCapsules:

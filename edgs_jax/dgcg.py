@@ -34,7 +34,7 @@ from edgs_jax.features import ObjectFeatures
 from edgs_jax.objects.sdf import cloud_sdf_field
 from edgs_jax.tabletop_field import interior_nodes, tabletop_field
 from edgs_jax.perception.camera import backproject, check_intrinsics, check_pose, project
-from edgs_jax.perception.cloud import check_mask, organised_normals
+from edgs_jax.perception.cloud import check_mask, organised_normals, points_above_table, voxel_thin
 from edgs_kernels.sampling import grasp_frame
 from edgs_kernels.sdf import SDFField
 
@@ -73,12 +73,8 @@ class Target:
 
 def _thin(points: np.ndarray, normals: np.ndarray, voxel: float = 0.003):
     """At most MAX_TARGET_POINTS points, one per ``voxel`` cell (deterministic)."""
-    keys = np.floor(points / voxel).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
-    first = np.sort(first)
-    if len(first) > MAX_TARGET_POINTS:
-        first = first[np.linspace(0, len(first) - 1, MAX_TARGET_POINTS).astype(int)]
-    return points[first], normals[first]
+    keep = voxel_thin(points, voxel, MAX_TARGET_POINTS)
+    return points[keep], normals[keep]
 
 
 def _mask_from_cloud(points, K, T_world_camera, shape):
@@ -175,15 +171,9 @@ def clutter_points(depth, K, T_world_camera, mask) -> np.ndarray:
     ``CLUTTER_MASK_DILATION`` pixels so the target's own edge pixels are not
     taken for a neighbour. Thinned to one point per ``CLUTTER_VOXEL`` cell.
     """
-    depth = np.asarray(depth, dtype=float)
-    world = backproject(np.where(np.isfinite(depth), depth, 0.0), K, T_world_camera)
     grown = ndimage.binary_dilation(np.asarray(mask, bool), iterations=CLUTTER_MASK_DILATION)
-    keep = (depth > 0) & np.isfinite(depth) & ~grown & (world[..., 2] > CLUTTER_MIN_HEIGHT)
-    pts = world[keep]
-    if len(pts):
-        _, first = np.unique(np.floor(pts / CLUTTER_VOXEL).astype(np.int64), axis=0, return_index=True)
-        pts = pts[np.sort(first)]
-    return pts
+    pts = points_above_table(depth, K, T_world_camera, CLUTTER_MIN_HEIGHT, exclude=grown)
+    return pts[voxel_thin(pts, CLUTTER_VOXEL)]
 
 
 def grasp_center(features: ObjectFeatures, target: Target) -> np.ndarray:

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from edgs_jax.perception.camera import backproject
+from edgs_jax.perception.cloud import points_above_table, voxel_thin
 from edgs_jax.arm_model import ur5_capsules
 from edgs_kernels.arm_collision import capsules_world, table_clearance
 from edgs_kernels.rotations import pose_to_mat, rotvec_to_mat, rotvec_to_quat
@@ -71,14 +71,8 @@ def scene_obstacles(depth, K, T_world_camera) -> tuple[np.ndarray, np.ndarray]:
     which stands clear of the target, and the arm must not sweep through the
     target on the way (the final straight approach is planned by DGCG).
     """
-    world = backproject(np.where(np.isfinite(depth), depth, 0.0), K, T_world_camera)
-    keep = np.isfinite(world[..., 0]) & (world[..., 2] > OBSTACLE_MIN_HEIGHT)
-    pts = world[keep]
-    if len(pts):
-        _, first = np.unique(np.floor(pts / OBSTACLE_VOXEL).astype(np.int64), axis=0, return_index=True)
-        pts = pts[np.sort(first)]
-    if len(pts) > OBSTACLE_POINTS:
-        pts = pts[np.linspace(0, len(pts) - 1, OBSTACLE_POINTS).astype(int)]
+    pts = points_above_table(depth, K, T_world_camera, OBSTACLE_MIN_HEIGHT)
+    pts = pts[voxel_thin(pts, OBSTACLE_VOXEL, OBSTACLE_POINTS)]
     out = np.zeros((OBSTACLE_POINTS, 3))
     out[: len(pts)] = pts
     return out, np.arange(OBSTACLE_POINTS) < len(pts)

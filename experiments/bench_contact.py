@@ -26,7 +26,6 @@ and 95th percentile), and the start-inside flags.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 
@@ -34,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from experiments._bench import emit
 import trimesh
 from scipy.spatial.transform import Rotation
 
@@ -273,12 +273,7 @@ def main(argv=None):
                    active_fraction=float(ours.contact_active.mean()),
                    starts_inside_fraction=float(ours.starts_inside.mean()), agreement=agree)
     print_table(summary)
-    line = json.dumps(summary)
-    print(line)
-    if args.json:
-        with open(args.json, "w") as fh:
-            fh.write(line + "\n")
-    return summary
+    return emit(summary, args.json)
 
 
 if __name__ == "__main__":

@@ -32,7 +32,6 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 import argparse  # noqa: E402
 import concurrent.futures  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
 
@@ -40,6 +39,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from experiments._bench import emit  # noqa: E402
 
 from edgs_jax import enable_compilation_cache, robots  # noqa: E402
 from edgs_jax import kernels as K  # noqa: E402
@@ -223,12 +223,7 @@ def main(argv=None) -> dict:
         "cpu_count": os.cpu_count(), "platform": platform.platform(), "jax": jax.__version__,
         "mujoco": mujoco.__version__, "rows": rows,
     }  # fmt: skip
-    line = json.dumps(result)
-    print(line)
-    if args.json:
-        with open(args.json, "w") as f:
-            f.write(line + "\n")
-    return result
+    return emit(result, args.json)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ Goal: a warm request, voice aside, under 1 s on this CPU.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -31,6 +30,7 @@ from edgs_jax import enable_compilation_cache  # noqa: E402  (sets XLA's log lev
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from experiments._bench import emit  # noqa: E402
 
 from edgs_jax import objects, planner  # noqa: E402
 from edgs_jax.scene import ObjectPlacement, Scene, render_observation, settle_scene  # noqa: E402
@@ -156,11 +156,7 @@ def main(argv=None) -> dict:
         "anchors": {"bodex_grasps_per_s": BODEX_GRASPS_PER_S, "curobo_median_s": CUROBO_MEDIAN_S,
                     "jaik_solves_per_s": JAIK_SOLVES_PER_S},
     }
-    print(json.dumps(result))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=2)
-    return result
+    return emit(result, args.json)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ Run: ``python -m experiments.bench_quality [--quick] [--json PATH]``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -28,6 +27,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from experiments._bench import emit
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
@@ -201,12 +201,7 @@ def main(argv=None) -> dict:
         print(f"{name:<22} {rate:>12,.0f}  {ratio:>14}  {note}")
     if args.sweep:
         result["sweep"] = _sweep(w, ref, idx, [int(b) for b in args.sweep.split(",")])
-    line = json.dumps(result)
-    print(line)
-    if args.json:
-        with open(args.json, "w") as fh:
-            fh.write(line + "\n")
-    return result
+    return emit(result, args.json)
 
 
 if __name__ == "__main__":

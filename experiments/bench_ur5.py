@@ -16,7 +16,6 @@ median 31 ms on an RTX 6000 Ada. Different hardware: context, not a ratio.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import platform
 import time
@@ -24,6 +23,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from experiments._bench import emit
 
 from edgs_jax import enable_compilation_cache
 from edgs_jax import kernels as K
@@ -170,12 +170,7 @@ def main(argv=None):
     print(f"anchor: cuRobo motion generation median {CUROBO_MEDIAN_S * 1e3:.0f} ms on an RTX 6000 Ada GPU (not this machine)")
     summary = dict(bench="ur5", quick=args.quick, seed=args.seed, jax=jax.__version__, ik=ik_rows, ik_numpy=agreement, stomp=stomp_rows,
                    anchors=dict(jaik_a100_solves_per_s=JAIK_A100_SOLVES_PER_S, curobo_median_s=CUROBO_MEDIAN_S))
-    line = json.dumps(summary)
-    print(line)
-    if args.json:
-        with open(args.json, "w") as fh:
-            fh.write(line + "\n")
-    return summary
+    return emit(summary, args.json)
 
 
 if __name__ == "__main__":

@@ -26,7 +26,6 @@ MJX takes on a CPU).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -37,6 +36,7 @@ from edgs_jax import enable_compilation_cache, objects  # first: it quiets XLA's
 import jax  # noqa: E402, I001
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from experiments._bench import emit  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from edgs_jax.verify import (  # noqa: E402
@@ -236,12 +236,7 @@ def main(argv=None):
     summary = dict(bench="verify", quick=args.quick, seed=args.seed, object=obj.name, jax=jax.__version__,
                    jax_backend=jax.default_backend(), mujoco=mujoco.__version__, threads=args.threads,
                    steps_per_candidate=s.steps_per_candidate, rows=rows, c_loop=loop, execution=execution)
-    line = json.dumps(summary)
-    print(line)
-    if args.json:
-        with open(args.json, "w") as fh:
-            fh.write(line + "\n")
-    return summary
+    return emit(summary, args.json)
 
 
 if __name__ == "__main__":

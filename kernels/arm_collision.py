@@ -44,6 +44,19 @@ class ArmCapsules(NamedTuple):
     radius: np.ndarray
     check_table: np.ndarray
 
+    @classmethod
+    def from_rows(cls, rows, check_table=None) -> "ArmCapsules":
+        """From rows (frame_a, p_a, frame_b, p_b, radius); check_table (G,) bool, default all."""
+        fa, pa, fb, pb, rad = zip(*rows)
+        return cls(
+            frame_a=np.asarray(fa, np.int32),
+            p_a=np.asarray(pa, np.float64),
+            frame_b=np.asarray(fb, np.int32),
+            p_b=np.asarray(pb, np.float64),
+            radius=np.asarray(rad, np.float64),
+            check_table=np.ones(len(rows), bool) if check_table is None else np.asarray(check_table, bool),
+        )
+
 
 def ur5_capsules(
     dh: URDH = UR5_DH,
@@ -70,15 +83,7 @@ def ur5_capsules(
     if with_hand:
         r = min(hand_radius, 0.5 * hand_length)
         rows.append((6, z(hand_offset + r), 6, z(hand_offset + hand_length - r), hand_radius))
-    fa, pa, fb, pb, rad = zip(*rows)
-    return ArmCapsules(
-        frame_a=np.asarray(fa, np.int32),
-        p_a=np.asarray(pa, np.float64),
-        frame_b=np.asarray(fb, np.int32),
-        p_b=np.asarray(pb, np.float64),
-        radius=np.asarray(rad, np.float64),
-        check_table=np.ones(len(rows), bool),
-    )
+    return ArmCapsules.from_rows(rows)
 
 
 def frames_to_world(T_world_base: jnp.ndarray, frames: jnp.ndarray) -> jnp.ndarray:

@@ -53,10 +53,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from edgs_kernels.hand import hand_qpos
-from edgs_kernels.hand_points import HandPoints, points_in_hand
+from edgs_kernels.hand_points import HandPoints, points_at
 from edgs_kernels.kinematic_tree import KinematicTree
-from edgs_kernels.kinematics import forward_kinematics
 from edgs_kernels.rotations import quat_to_mat, rotvec_to_mat
 from edgs_kernels.sdf import SDFField, sdf, sdf_and_normal
 
@@ -154,12 +152,6 @@ def _check(hand: KinematicTree, points: HandPoints, wrist_pos, wrist_rot, h_pre)
         raise ValueError(f"{points!r} does not belong to {hand!r}")
 
 
-def _hand_points(hand, points, h, index) -> jax.Array:
-    """Hand-frame positions (len(index), 3) of the sample points ``index`` at actuator values h (nu,)."""
-    xpos, xquat = forward_kinematics(hand, hand_qpos(hand, h))
-    return points_in_hand(points, xpos, xquat, index)
-
-
 def _group_min(values: jax.Array, mask: np.ndarray) -> tuple[jax.Array, jax.Array]:
     """Per group g, min and argmin of values (n,) over mask[g] (G, n): (G,), (G,) int."""
     masked = jnp.where(mask, values[None, :], _FAR)
@@ -168,7 +160,7 @@ def _group_min(values: jax.Array, mask: np.ndarray) -> tuple[jax.Array, jax.Arra
 
 def _finger_clearance(hand, points, field, frame, h, moving, mask) -> jax.Array:
     """(C,) clearance of each closing finger at actuator values h (nu,)."""
-    p_field = _hand_points(hand, points, h, moving) @ frame.R_field.T + frame.t_field[None, :]
+    p_field = points_at(hand, points, h, moving) @ frame.R_field.T + frame.t_field[None, :]
     clearance = sdf(field, p_field) - points.radius[moving].astype(h.dtype)
     return _group_min(clearance, mask)[0]
 
@@ -273,7 +265,7 @@ def _palm_contact(hand, points, scene, frame, h, static):
     if len(static) == 0:
         zero = jnp.zeros(3, dtype)
         return zero, zero, jnp.asarray(_FAR, dtype)
-    p_hand = _hand_points(hand, points, h, static)
+    p_hand = points_at(hand, points, h, static)
     radius = points.radius[static].astype(dtype)
     p_field = p_hand @ frame.R_field.T + frame.t_field[None, :]
     clearance = sdf(scene.field, p_field) - radius
@@ -311,7 +303,7 @@ def approach_until_contact(
     travel = jnp.asarray(travel, dtype)
     frame = _frames(scene, wrist_pos, jnp.asarray(wrist_rot))
     every = np.arange(len(points.body))
-    p_field = _hand_points(hand, points, h_pre.astype(dtype), every) @ frame.R_field.T + frame.t_field[None, :]
+    p_field = points_at(hand, points, h_pre.astype(dtype), every) @ frame.R_field.T + frame.t_field[None, :]
     radius = points.radius.astype(dtype)
     axis = frame.R_field[:, 0]  # hand +x in the field frame
 
@@ -341,7 +333,7 @@ def _static_clearance(hand, points, field, frame, h, static) -> tuple[jax.Array,
     if len(static) == 0:
         far = jnp.asarray(_FAR, h.dtype)
         return far, far
-    p_hand = _hand_points(hand, points, h, static)
+    p_hand = points_at(hand, points, h, static)
     radius = points.radius[static].astype(h.dtype)
     object_clearance = sdf(field, p_hand @ frame.R_field.T + frame.t_field[None, :]) - radius
     table_clearance = (p_hand @ frame.R_world.T + frame.t_world[None, :])[:, 2] - radius
@@ -364,7 +356,7 @@ def _contacts(hand, points, scene, frame, h, moving, mask) -> _Contacts:
     projected onto the surface (``p - sdf(p) n``) and moved onto the field's
     zero level by ``_SURFACE_STEPS`` Newton steps along the local normal.
     """
-    p_hand = _hand_points(hand, points, h, moving)  # (Pm, 3)
+    p_hand = points_at(hand, points, h, moving)  # (Pm, 3)
     radius = points.radius[moving].astype(h.dtype)
     p_field = p_hand @ frame.R_field.T + frame.t_field[None, :]
     clearance = sdf(scene.field, p_field) - radius

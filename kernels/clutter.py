@@ -25,19 +25,11 @@ One candidate per call; ``jax.vmap`` over candidates.
 from __future__ import annotations
 
 import jax.numpy as jnp
-import numpy as np
 
-from edgs_kernels.hand import hand_qpos
-from edgs_kernels.hand_points import HandPoints, points_in_hand
+from edgs_kernels.hand_points import HandPoints, points_at
 from edgs_kernels.kinematic_tree import KinematicTree
-from edgs_kernels.kinematics import forward_kinematics
 from edgs_kernels.rotations import rotvec_to_mat
 from edgs_kernels.sdf import SDFField, sdf
-
-
-def _hand_frame_points(hand: KinematicTree, points: HandPoints, h: jnp.ndarray) -> jnp.ndarray:
-    xpos, xquat = forward_kinematics(hand, hand_qpos(hand, h))
-    return points_in_hand(points, xpos, xquat, np.arange(len(points.body)))
 
 
 def _approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid):
@@ -45,7 +37,7 @@ def _approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid):
     dtype = pose.dtype
     R = rotvec_to_mat(pose[3:])
     radius = points.radius.astype(dtype)
-    local = _hand_frame_points(hand, points, h_pre.astype(dtype))
+    local = points_at(hand, points, h_pre.astype(dtype))
     if rigid is not None:
         local = jnp.concatenate([local, jnp.asarray(rigid[0], dtype)])
         radius = jnp.concatenate([radius, jnp.asarray(rigid[1], dtype)])
@@ -76,7 +68,7 @@ def clutter_clearance(
     dtype = pose.dtype
     sweep, r_sweep = _approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid)
     R = rotvec_to_mat(pose[3:])
-    closed_pts = _hand_frame_points(hand, points, h.astype(dtype)) @ R.T + pose[None, :3]
+    closed_pts = points_at(hand, points, h.astype(dtype)) @ R.T + pose[None, :3]
     c_sweep = jnp.min(sdf(clutter, sweep) - r_sweep)
     c_closed = jnp.min(sdf(clutter, closed_pts) - points.radius.astype(dtype))
     return jnp.minimum(c_sweep, c_closed)

@@ -36,7 +36,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from edgs_kernels.hand import hand_qpos
 from edgs_kernels.kinematic_tree import GeomType, KinematicTree
+from edgs_kernels.kinematics import forward_kinematics
 from edgs_kernels.rotations import quat_rotate, quat_to_mat
 
 DEFAULT_CAPSULE_SPACING = 0.003  # m between axis points of a capsule
@@ -185,3 +187,10 @@ def points_in_hand(points: HandPoints, xpos: jax.Array, xquat: jax.Array, index:
     body = np.asarray(points.body)[index]
     local = points.local[index].astype(xpos.dtype)
     return xpos[body] + quat_rotate(xquat[body], local)  # (n, 3)
+
+
+def points_at(hand: KinematicTree, points: HandPoints, h: jax.Array, index: np.ndarray | None = None) -> jax.Array:
+    """Hand-frame positions (n, 3) of the sample points ``index`` (default all) at actuator values h (nu,)."""
+    xpos, xquat = forward_kinematics(hand, hand_qpos(hand, h))
+    return points_in_hand(points, xpos, xquat, np.arange(len(points.body)) if index is None else index)
+

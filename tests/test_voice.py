@@ -209,13 +209,18 @@ def test_silent_wav_raises_no_speech_through_recognize(tmp_path, vocab):
         transcribe(tmp_path / "quiet.wav", vocab)
 
 
-def test_microphone_without_a_device_is_a_clear_error():
-    sd = pytest.importorskip("sounddevice", exc_type=ImportError)
+def _has_input_device(sd) -> bool:
     try:
         sd.query_devices(kind="input")
+    except Exception:  # PortAudio raises when there is none (or no PortAudio library)
+        return False
+    return True
+
+
+def test_microphone_without_a_device_is_a_clear_error():
+    sd = pytest.importorskip("sounddevice", exc_type=ImportError)
+    if _has_input_device(sd):
         pytest.skip("this machine has an audio input device")
-    except Exception:
-        pass
     with pytest.raises(AudioDeviceError, match="audio input device"):
         capture_microphone(seconds=0.5)
 

@@ -86,3 +86,27 @@ def masked_cloud(obs: Observation, mask, min_points: int = MIN_CLOUD_POINTS) -> 
     if keep.sum() < min_points:
         raise InputError(f"only {int(keep.sum())} of {int(mask.sum())} mask pixels have depth; need {min_points}")
     return points[keep], normals[keep]
+
+
+def voxel_thin(points: np.ndarray, voxel: float, max_points: int | None = None) -> np.ndarray:
+    """Indices (k,) of one point per ``voxel`` m cell (the first, in input order), at most
+    ``max_points`` of them (evenly spaced); deterministic."""
+    if len(points) == 0:
+        return np.zeros(0, dtype=np.int64)
+    _, first = np.unique(np.floor(points / voxel).astype(np.int64), axis=0, return_index=True)
+    first = np.sort(first)
+    if max_points is not None and len(first) > max_points:
+        first = first[np.linspace(0, len(first) - 1, max_points).astype(int)]
+    return first
+
+
+def points_above_table(depth, K, T_world_camera, min_height: float, exclude=None) -> np.ndarray:
+    """(m, 3) world points of a depth image (H, W) higher than ``min_height`` m above the table
+    (world z = 0), leaving out the pixels of ``exclude`` (H, W) bool."""
+    depth = np.asarray(depth, dtype=float)
+    world = backproject(np.where(np.isfinite(depth), depth, 0.0), K, T_world_camera)
+    keep = (depth > 0) & np.isfinite(depth) & (world[..., 2] > min_height)
+    if exclude is not None:
+        keep &= ~np.asarray(exclude, bool)
+    return world[keep]
+
