@@ -5,7 +5,10 @@ joints), batch 1, 1024 and 65,536 by default:
 
 - ours: ``jit(vmap(forward_kinematics))`` (what a kernel user writes) and
   ``jit(forward_kinematics_batch)`` (the same vmap in 2048-configuration
-  chunks, ``lax.map``); float32.
+  chunks, ``lax.map``); float32. ``ours_sharded``: the chunked kernel
+  with the batch split across one JAX CPU device per core
+  (``edgs_jax.parallel``), so ours uses the cores torch's threads and
+  MuJoCo's thread pool use.
 - pytorch-kinematics (CPU, its MJCF loader on the same file, float32).
 - MuJoCo C: ``mj_kinematics`` in a Python loop, one configuration per call
   (float64, its only precision); the same loop split over a thread pool
@@ -36,16 +39,19 @@ import platform  # noqa: E402
 import time  # noqa: E402
 
 import jax  # noqa: E402
+
+jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)  # one CPU device per core, for ours_sharded
+
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from experiments._bench import emit  # noqa: E402
 
-from edgs_jax import enable_compilation_cache, robots  # noqa: E402
+from edgs_jax import enable_compilation_cache, parallel, robots  # noqa: E402
 from edgs_jax import kernels as K  # noqa: E402
 
 DEFAULT_BATCHES = (1, 1024, 65536)
-OURS = ("ours_vmap", "ours_chunked")
+OURS = ("ours_vmap", "ours_chunked", "ours_sharded")
 OTHERS = ("pytorch_kinematics", "mujoco_loop", "mujoco_threads", "mujoco_rollout")
 QUICK_BATCHES = (1, 256)
 
@@ -71,11 +77,15 @@ def _ours(hand, qpos: np.ndarray, min_time: float, rounds: int) -> dict:
     variants = {
         "ours_vmap": jax.jit(jax.vmap(K.forward_kinematics, in_axes=(None, 0))),
         "ours_chunked": jax.jit(K.forward_kinematics_batch),
+        "ours_sharded": _sharded(hand),
     }
     for name, fn in variants.items():
         jax.config.update("jax_enable_compilation_cache", False)  # a real XLA compile, not a cache load
         start = time.perf_counter()
-        fn.lower(hand, q).compile()
+        if hasattr(fn, "lower"):
+            fn.lower(hand, q).compile()
+        else:  # the sharded wrapper compiles on its first call
+            jax.block_until_ready(fn(hand, q))
         compile_s = time.perf_counter() - start
         jax.config.update("jax_enable_compilation_cache", True)
         start = time.perf_counter()
@@ -84,6 +94,12 @@ def _ours(hand, qpos: np.ndarray, min_time: float, rounds: int) -> dict:
         rate = _best_rate(lambda: jax.block_until_ready(fn(hand, q)), len(qpos), min_time, rounds)
         out[name] = {"configs_per_s": rate, "compile_s": compile_s, "first_call_s": first_s, "xpos": np.asarray(xpos)}
     return out
+
+
+def _sharded(hand):
+    """``forward_kinematics_batch`` on one CPU device per core, as ``fn(hand, q)``."""
+    fk = parallel.shard_batch(lambda q: K.forward_kinematics_batch(hand, q))
+    return lambda _hand, q: fk(q)
 
 
 def _pytorch_kinematics(path: str, qpos: np.ndarray, joint_names: tuple, min_time: float, rounds: int) -> dict:
