@@ -16,6 +16,8 @@
 
 from __future__ import annotations
 
+import functools
+
 from typing import NamedTuple
 
 import jax
@@ -53,6 +55,13 @@ def action_pose(action: jnp.ndarray) -> jnp.ndarray:
 
 def home_configuration(T_world_base: np.ndarray) -> np.ndarray:
     """(6,) joints with the flange above the table centre, fingers down, elbow up."""
+    return np.array(_home_configuration(tuple(np.asarray(T_world_base, dtype=float).ravel().tolist())))
+
+
+@functools.lru_cache(maxsize=16)
+def _home_configuration(T_world_base_flat: tuple) -> np.ndarray:
+    """``home_configuration`` of a base pose given as its 16 entries (cached: a request reuses it)."""
+    T_world_base = np.asarray(T_world_base_flat).reshape(4, 4)
     T = np.eye(4)
     T[:3, :3] = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
     T[:3, 3] = HOME_FLANGE

@@ -17,6 +17,7 @@ about 1.8x the single-device ``forward_kinematics_batch``.
 
 from __future__ import annotations
 
+import functools
 import os
 from typing import Callable
 
@@ -48,37 +49,51 @@ def use_cpu_cores(n: int | None = None) -> int:
     return len(jax.devices("cpu"))
 
 
-def shard_batch(fn: Callable, devices=None) -> Callable:
+def shard_batch(fn: Callable, in_axes=0, devices=None) -> Callable:
     """``fn`` over a batch split across ``devices`` (default: all CPU devices), jitted.
 
-    fn: maps arrays with a leading batch axis n (one or more positional
-    arguments, the same n) to a pytree of arrays with that leading axis; no
-    cross-row dependence (each row's result depends only on its inputs, as
-    under ``vmap``). Returns a function of the same arguments. A batch that
-    does not divide by the device count is padded with copies of its last
-    row, and the padding is cut from the result.
+    fn: maps its positional arguments to a pytree of arrays with a leading
+    batch axis n; no cross-row dependence (each row's result depends only on
+    its inputs, as under ``vmap``). in_axes: 0 (every argument batched) or a
+    tuple with 0 (array with leading axis n) or None (any pytree, given whole
+    to every device) per argument. Returns a function of the same arguments.
+    A batch that does not divide by the device count is padded with copies
+    of its last row, and the padding is cut from the result.
     """
     devices = list(devices) if devices is not None else jax.devices("cpu")
     ndev = len(devices)
-    if ndev == 1:
-        sharded = jax.jit(fn)
-    else:
+
+    def specs(nargs):
+        axes = (0,) * nargs if in_axes == 0 else tuple(in_axes)
+        if len(axes) != nargs or any(a not in (0, None) for a in axes):
+            raise ValueError(f"shard_batch: in_axes must be 0 or a tuple of 0/None per argument ({nargs}), got {in_axes}")
+        return axes
+
+    @functools.lru_cache(maxsize=4)
+    def compiled(axes):
+        if ndev == 1:
+            return jax.jit(fn)
         mesh = Mesh(np.array(devices), ("batch",))
-        sharded = jax.jit(jax.shard_map(fn, mesh=mesh, in_specs=P("batch"), out_specs=P("batch"), check_vma=False))
+        in_specs = tuple(P("batch") if a == 0 else P() for a in axes)
+        return jax.jit(jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=P("batch"), check_vma=False))
 
     def run(*args):
-        args = [jnp.asarray(a) for a in args]
-        if not args:
+        axes = specs(len(args))
+        batched = [i for i, a in enumerate(axes) if a == 0]
+        if not batched:
             raise ValueError("shard_batch needs at least one batched argument")
-        n = args[0].shape[0] if args[0].ndim else None
-        if n is None or any(a.ndim == 0 or a.shape[0] != n for a in args):
-            raise ValueError(f"shard_batch: every argument needs the same leading batch axis, got {[a.shape for a in args]}")
+        args = [jnp.asarray(a) if i in batched else a for i, a in enumerate(args)]
+        shapes = [args[i].shape for i in batched]
+        n = shapes[0][0] if shapes[0] else None
+        if n is None or any(not s or s[0] != n for s in shapes):
+            raise ValueError(f"shard_batch: every batched argument needs the same leading batch axis, got {shapes}")
         if n == 0:
             raise ValueError("shard_batch: empty batch")
         pad = -n % ndev
         if pad:
-            args = [jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]) for a in args]
-        out = sharded(*args)
+            for i in batched:
+                args[i] = jnp.concatenate([args[i], jnp.repeat(args[i][-1:], pad, axis=0)])
+        out = compiled(axes)(*args)
         return jax.tree.map(lambda x: x[:n], out) if pad else out
 
     return run

@@ -49,7 +49,7 @@ from edgs_kernels.clutter import approach_table_clearance, clutter_clearance
 from edgs_kernels.closing import placed_field
 from edgs_kernels.hand_points import hand_points
 from edgs_kernels.rotations import mat_to_rotvec, quat_to_mat, rotvec_to_mat
-from edgs_kernels.sampling import flip_pinch, sample_wrist_poses
+from edgs_kernels.sampling import sample_wrist_poses
 from edgs_kernels.stomp import StompConfig
 
 DEFAULT_MU = 0.5  # friction when neither mu nor a material is given (plastic)
@@ -256,19 +256,22 @@ def _nominal_grid(modes):
     A row's pivot is its grasp point in the hand frame: the point that sits
     at the grasp centre when the row's offset is undone.
     """
+    frames = [(p + R @ g, R_k, g) for p, R, g in modes for R_k in (R, R * _FLIP)]
+    rotvecs = np.asarray(_rotvecs(jnp.asarray(np.stack([R_k for _, R_k, _ in frames]))), dtype=float)
     poses, pre, pivots = [], [], []
-    for p, R, g in modes:
-        grasp_point = p + R @ g
-        for R_k in (R, np.asarray(flip_pinch(jnp.asarray(R)))):
-            r_k = np.asarray(mat_to_rotvec(jnp.asarray(R_k)))
-            for dx in _GRID_X:
-                for dz in _GRID_Z:
-                    offset = np.array([dx, 0.0, dz])
-                    for thumb in _GRID_THUMB:
-                        poses.append(np.concatenate([grasp_point + R_k @ (offset - g), r_k]))
-                        pre.append(np.array([0.0, 0.0, 0.0, 0.0, 0.0, thumb]))
-                        pivots.append(g - offset)
+    for (grasp_point, R_k, g), r_k in zip(frames, rotvecs):
+        for dx in _GRID_X:
+            for dz in _GRID_Z:
+                offset = np.array([dx, 0.0, dz])
+                for thumb in _GRID_THUMB:
+                    poses.append(np.concatenate([grasp_point + R_k @ (offset - g), r_k]))
+                    pre.append(np.array([0.0, 0.0, 0.0, 0.0, 0.0, thumb]))
+                    pivots.append(g - offset)
     return np.stack(poses), np.stack(pre), np.stack(pivots)
+
+
+_FLIP = np.array([1.0, -1.0, -1.0])  # kernels.flip_pinch on a NumPy R: the pinch axis reversed about x
+_rotvecs = jax.jit(jax.vmap(mat_to_rotvec))  # (M, 3, 3) -> (M, 3), one dispatch for the whole grid
 
 
 def _thumb_range(best: float, config) -> tuple[float, float]:

@@ -276,6 +276,9 @@ def _palm_contact(hand, points, scene, frame, h, static):
     return on_surface @ R_wf.T + scene.pos.astype(dtype), -(outward[0] @ R_wf.T), clearance[k]
 
 
+APPROACH_GRID = 16  # the approach's least advance is 2 travel / (APPROACH_GRID - 1) (4 mm at 3 cm travel)
+
+
 def approach_until_contact(
     hand: KinematicTree,
     points: HandPoints,
@@ -284,48 +287,58 @@ def approach_until_contact(
     wrist_rot: jax.Array,
     h_pre: jax.Array,
     travel: jax.Array,
-    steps: int = 16,
+    steps: int = 10,
     refine: int = 5,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Guarded approach: slide the pre-shaped hand along its palm normal until it first touches.
 
     The hand at ``h_pre`` (nu,) starts ``travel`` m back from the wrist pose
     (wrist_pos (3,), wrist_rot (3,) or (3, 3), world) along minus its +x axis
-    and moves forward up to ``travel`` m past it; the stop is the last
-    offset, on a grid of ``steps`` values refined by ``refine`` bisections,
-    at which every hand sample point (palm, thumb base, fingers) is clear of
-    the object. Returns ``(offset () m along hand +x, touched () bool,
-    clear_at_start () bool)``: untouched hands stop at +travel; a hand
-    already touching at -travel reports ``clear_at_start`` False.
+    and moves forward up to ``travel`` m past it. Each of ``steps`` advances
+    moves by the hand's clearance c (every sample point that can lead the
+    approach, ``points.approach``: its distance to the
+    object less its radius, which no point can close in less than c: the
+    field is a distance) or by ``2 travel / (APPROACH_GRID - 1)``, whichever
+    is larger, so a far hand jumps and a near one walks the grid; the first
+    advance that touches brackets the contact, and bisection shrinks the
+    bracket for the remaining iterations (``refine`` plus the advances left). The stop is the bracket's clear side. Returns
+    ``(offset () m along hand +x, touched () bool, clear_at_start () bool)``:
+    a hand that reaches +travel untouched stops there; one still short of it
+    after ``steps`` advances (sliding past the object, clearance below the
+    grid step all the way) stops where it got, untouched; a hand already
+    touching at -travel reports ``clear_at_start`` False.
     """
     wrist_pos, h_pre = jnp.asarray(wrist_pos), jnp.asarray(h_pre)
     dtype = wrist_pos.dtype
     travel = jnp.asarray(travel, dtype)
     frame = _frames(scene, wrist_pos, jnp.asarray(wrist_rot))
-    every = np.arange(len(points.body))
-    p_field = points_at(hand, points, h_pre.astype(dtype), every) @ frame.R_field.T + frame.t_field[None, :]
-    radius = points.radius.astype(dtype)
+    leading = np.asarray(points.approach) if points.approach else np.arange(len(points.body))
+    p_field = points_at(hand, points, h_pre.astype(dtype), leading) @ frame.R_field.T + frame.t_field[None, :]
+    radius = points.radius[leading].astype(dtype)
     axis = frame.R_field[:, 0]  # hand +x in the field frame
+    grid_step = 2.0 * travel / (APPROACH_GRID - 1)
 
     def clearance(a):
         return jnp.min(sdf(scene.field, p_field + a * axis[None, :]) - radius)
 
     def body(i, state):
-        lo, hi, found = state
-        scanning = i < steps
-        x = jnp.where(scanning, -travel + 2.0 * travel * i.astype(dtype) / (steps - 1), 0.5 * (lo + hi))
-        touching = clearance(x) <= 0.0
-        first = scanning & touching & ~found
-        lo_scan = jnp.where(found | touching, lo, x)
-        hi_scan = jnp.where(first, x, hi)
-        lo_b = jnp.where(found & ~touching, x, lo)
-        hi_b = jnp.where(found & touching, x, hi)
-        return jnp.where(scanning, lo_scan, lo_b), jnp.where(scanning, hi_scan, hi_b), found | first
+        lo, hi, found, c_lo = state  # lo: clear offset (clearance c_lo); hi: touching offset once found
+        advancing = (i < steps) & ~found
+        done = advancing & (lo >= travel)
+        x = jnp.where(advancing, jnp.minimum(lo + jnp.maximum(c_lo, grid_step), travel), 0.5 * (lo + hi))
+        c = clearance(x)
+        touching = c <= 0.0
+        bracket = advancing | found  # a touch while advancing opens the bracket; bisection keeps it
+        new_lo = jnp.where(touching | ~bracket, lo, x)
+        new_c = jnp.where(touching | ~bracket, c_lo, c)
+        new_hi = jnp.where(touching & bracket, x, hi)
+        new = (new_lo, new_hi, found | (advancing & touching), new_c)
+        return tuple(jnp.where(done, old, n) for old, n in zip(state, new))
 
-    lo0 = -travel
-    lo, _, found = jax.lax.fori_loop(0, steps + refine, body, (lo0, travel, jnp.asarray(False)))
-    clear_at_start = clearance(-travel) > 0.0
-    return jnp.where(found, lo, travel), found, clear_at_start
+    c_start = clearance(-travel)
+    init = (-travel, travel, jnp.asarray(False), c_start)
+    lo, _, found, _ = jax.lax.fori_loop(0, steps + refine, body, init)
+    return lo, found, c_start > 0.0
 
 
 def _static_clearance(hand, points, field, frame, h, static) -> tuple[jax.Array, jax.Array]:

@@ -56,7 +56,9 @@ class HandPoints:
     (P,) tuples of int (body id, geom id, moving actuator or -1);
     ``prev``, ``next`` (P,) the neighbouring points along a capsule's axis
     (the point itself at an end and for box points); ``closing`` (C,)
-    actuator ids that close onto the object.
+    actuator ids that close onto the object; ``approach`` (Pa,) the points
+    that can be the first to touch when the hand moves along its +x axis
+    (``approach_points``; empty: all points).
     """
 
     local: jax.Array
@@ -67,6 +69,7 @@ class HandPoints:
     prev: tuple
     next: tuple
     closing: tuple
+    approach: tuple = ()
 
     @property
     def moving(self) -> np.ndarray:
@@ -88,7 +91,8 @@ class HandPoints:
 
 
 jax.tree_util.register_dataclass(
-    HandPoints, data_fields=["local", "radius"], meta_fields=["body", "geom", "group", "prev", "next", "closing"]
+    HandPoints, data_fields=["local", "radius"],
+    meta_fields=["body", "geom", "group", "prev", "next", "closing", "approach"],
 )
 
 
@@ -166,7 +170,7 @@ def hand_points(
         radius += [r] * len(pts)
         body += [hand.geom_bodyid[g]] * len(pts)
         geom += [g] * len(pts)
-    return HandPoints(
+    points = HandPoints(
         local=jnp.asarray(np.concatenate(local)),
         radius=jnp.asarray(np.asarray(radius)),
         body=tuple(body),
@@ -176,6 +180,61 @@ def hand_points(
         next=tuple(after),
         closing=tuple(hand.actuator_id(n) for n in closing),
     )
+    return dataclasses.replace(points, approach=tuple(int(i) for i in approach_points(hand, points)))
+
+
+APPROACH_AXIS = np.array([1.0, 0.0, 0.0])  # hand frame: the palm normal, the guarded approach's direction
+_INSIDE_TOL = 1e-6  # m: a point this far inside another box counts as interior
+
+
+def approach_points(hand: KinematicTree, points: HandPoints, axis: np.ndarray = APPROACH_AXIS) -> np.ndarray:
+    """(Pa,) indices of the points that can be first to touch as the hand translates along ``axis`` (hand frame).
+
+    A convex geom moving along ``axis`` first touches an object at a surface
+    point whose outward normal n has ``n . axis >= 0``, and the hand (a union
+    of geoms) first touches at a point inside no other geom. So, of the
+    static bodies' boxes (the palm, which no actuator moves; its frame is
+    fixed in the hand's), the face points whose every face turns away from
+    ``axis`` and the points strictly inside another static box are dropped;
+    capsule points and everything that moves with an actuator are kept (the
+    fingers' pose varies with the pre-shape).
+    """
+    group = np.asarray(points.group)
+    geom = np.asarray(points.geom)
+    box = np.asarray(points.radius) == 0.0
+    static_box = (group < 0) & box
+    if not static_box.any():
+        return np.arange(len(group))
+    xpos, xquat = (np.asarray(a, dtype=np.float64) for a in forward_kinematics(hand, jnp.zeros(hand.nq)))
+    keep = np.ones(len(group), dtype=bool)
+    geom_pos = _concrete(hand.geom_pos, "geom_pos")
+    geom_size = _concrete(hand.geom_size, "geom_size")
+    boxes = sorted(set(geom[static_box].tolist()))
+    frames = {}
+    for g in boxes:
+        b = hand.geom_bodyid[g]
+        R_body = np.asarray(quat_to_mat(jnp.asarray(xquat[b])), dtype=np.float64)
+        R_geom = R_body @ np.asarray(quat_to_mat(jnp.asarray(_concrete(hand.geom_quat, "geom_quat")[g])), dtype=np.float64)
+        frames[g] = (xpos[b] + R_body @ geom_pos[g], R_geom, geom_size[g])
+    local = _concrete(points.local, "local")
+    body = np.asarray(points.body)
+    for i in np.flatnonzero(static_box):
+        c, R, size = frames[geom[i]]
+        R_body = np.asarray(quat_to_mat(jnp.asarray(xquat[body[i]])), dtype=np.float64)
+        q = xpos[body[i]] + R_body @ local[i]  # hand frame
+        u = R.T @ (q - c)  # in its own box's frame
+        on_face = np.abs(np.abs(u) - size) <= 1e-9  # the faces the point lies on
+        normals = (R * np.sign(u)[None, :])[:, on_face]  # (3, faces) outward, hand frame
+        if not np.any(axis @ normals >= -1e-9):
+            keep[i] = False
+            continue
+        for g in boxes:
+            if g != geom[i]:
+                c2, R2, size2 = frames[g]
+                if np.all(np.abs(R2.T @ (q - c2)) < size2 - _INSIDE_TOL):
+                    keep[i] = False
+                    break
+    return np.flatnonzero(keep)
 
 
 def points_in_hand(points: HandPoints, xpos: jax.Array, xquat: jax.Array, index: np.ndarray) -> jax.Array:

@@ -7,6 +7,8 @@ fixed batch size (one compile); the references run in float64."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -332,3 +334,83 @@ def test_bad_inputs_name_the_problem():
         K.hand_points(hand, closing=("little", "pinky"))
     with pytest.raises(ValueError, match="pos \\(3,\\)"):
         K.placed_field(scene.field, jnp.zeros(2))
+
+
+APPROACH_TRAVEL = 0.03  # m either side of the start pose
+APPROACH_REF_STEP = 2.5e-4  # m, MuJoCo reference scan of the approach
+APPROACH_PEN_TOL = 1e-3  # m, MuJoCo depth at our stop (the palm's 8 mm box lattice)
+APPROACH_SHORT_TOL = 1.5e-3  # m, how far short of MuJoCo's first touch our stop may be
+APPROACH_H = np.zeros(6)  # open hand, thumb not swung in
+PALM_FACE = {"sphere": 0.03, "cylinder": 0.025, "box": 0.018}  # m, the primitive's extent towards the palm
+_approach_batch = jax.jit(jax.vmap(K.approach_until_contact, in_axes=(None, None, 0, 0, 0, 0, None)))
+
+
+def make_approach_case(kind: str, seed: int) -> dict:
+    """The primitive in front of the palm, a gap of 0.5-2.5 cm along the palm normal (hand +x)."""
+    rng = np.random.default_rng(100 + seed)
+    size, _, rot_hand = PRIMITIVES[kind]
+    palm = np.asarray(hand.site_pos)[hand.site_id("palm")]
+    R_wh = Rotation.random(random_state=100 + seed)
+    p_wh = np.array([0.1, -0.2, 0.4]) + rng.uniform(-0.05, 0.05, 3)
+    p_ho = palm + np.array([PALM_FACE[kind] + rng.uniform(0.005, 0.025), rng.uniform(-0.01, 0.01),
+                            rng.uniform(-0.01, 0.01)])
+    R_ho = rot_hand * Rotation.from_rotvec(rng.normal(size=3) * 0.1)
+    return dict(kind=kind, size=size, wrist_pos=p_wh, wrist_rot=R_wh, obj_pos=p_wh + R_wh.apply(p_ho),
+                obj_rot=R_wh * R_ho)
+
+
+def _mujoco_first_touch(case, travel):
+    """First offset (m along hand +x, on an APPROACH_REF_STEP grid) where MuJoCo's hand-object distance is <= 0."""
+    mj = MjScene(case)
+    x_axis = case["wrist_rot"].as_matrix()[:, 0]
+    for a in np.arange(-travel, travel + 1e-9, APPROACH_REF_STEP):
+        mj.d.qpos[:3] = case["wrist_pos"] + a * x_axis
+        if mj.distance(APPROACH_H, range(hand.ngeom))[0] <= 0.0:
+            return a, mj
+    return None, mj
+
+
+def test_guarded_approach_stops_at_mujocos_first_touch():
+    """The approach (jumps by the clearance, then the grid, then bisection) against a dense MuJoCo scan."""
+    cases = [make_approach_case(kind, seed) for kind in PRIMITIVES for seed in SEEDS]
+    far = dict(cases[0], obj_pos=cases[0]["obj_pos"] + np.array([0.0, 0.0, 0.5]))  # nothing in reach
+    cases.append(far)
+    scene, wrist_pos, wrist_rot, _ = stack_inputs(cases, np.float32)
+    h_pre = jnp.zeros((len(cases), hand.nu), jnp.float32)
+    offset, touched, clear_at_start = (np.asarray(x) for x in _approach_batch(
+        hand, points, scene, wrist_pos, wrist_rot, h_pre, jnp.float32(APPROACH_TRAVEL)))
+    assert clear_at_start.all()
+    refs = []
+    for i, case in enumerate(cases):
+        ref, mj = _mujoco_first_touch(case, APPROACH_TRAVEL)
+        refs.append(ref)
+        if ref is None:
+            assert not touched[i] and offset[i] == pytest.approx(APPROACH_TRAVEL), (i, offset[i])
+            continue
+        assert touched[i], (i, ref)
+        mj.d.qpos[:3] = case["wrist_pos"] + offset[i] * case["wrist_rot"].as_matrix()[:, 0]
+        depth = -mj.distance(APPROACH_H, range(hand.ngeom))[0]
+        assert depth <= APPROACH_PEN_TOL, (i, depth)
+        assert ref - APPROACH_SHORT_TOL <= offset[i] <= ref + APPROACH_PEN_TOL, (i, offset[i], ref)
+    assert refs[-1] is None and all(r is not None for r in refs[:-1])  # the cases are built to touch
+
+
+PRUNE_TOL = 1e-5  # m, approach offset with the leading points only vs with every point (float32)
+
+
+def test_approach_points_lose_nothing():
+    """The points that can lead a +x approach give the same stop as every point, on random poses and pre-shapes."""
+    assert 0 < len(points.approach) < len(points.body)
+    every = dataclasses.replace(points, approach=())
+    rng = np.random.default_rng(7)
+    cases = [make_approach_case(kind, seed) for kind in PRIMITIVES for seed in SEEDS]
+    scene, wrist_pos, wrist_rot, _ = stack_inputs(cases, np.float32)
+    wrist_pos = wrist_pos + jnp.asarray(rng.normal(0.0, 0.02, wrist_pos.shape), jnp.float32)
+    wrist_rot = wrist_rot + jnp.asarray(rng.normal(0.0, 0.5, wrist_rot.shape), jnp.float32)
+    h_pre = jnp.asarray(np.c_[rng.uniform(0.0, 0.3, (len(cases), 5)), rng.uniform(0.0, 1.0, len(cases))], jnp.float32)
+    args = (scene, wrist_pos, wrist_rot, h_pre, jnp.float32(APPROACH_TRAVEL))
+    leading = [np.asarray(x) for x in _approach_batch(hand, points, *args)]
+    full = [np.asarray(x) for x in _approach_batch(hand, every, *args)]
+    np.testing.assert_allclose(leading[0], full[0], atol=PRUNE_TOL)
+    np.testing.assert_array_equal(leading[1], full[1])
+    np.testing.assert_array_equal(leading[2], full[2])
