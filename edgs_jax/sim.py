@@ -18,7 +18,9 @@ tracking error of the last call is ``last_tracking_error`` (rad).
 
 Hand: ``set_hand`` validates like ``InspireHand``; targets move toward the
 command at ``speed * HAND_MAX_RATE`` (h per second) and ``force`` scales the
-actuators' force limits. ``hand_state`` reports h from the driver joints,
+actuators' force limits. A closing DOF that meets a load stronger than its
+force limit stops but is not driven back, as the RH56's lead-screw
+actuators (``HOLD_FORCE_FACTOR``; ``hold_force_factor=1`` gives plain servos). ``hand_state`` reports h from the driver joints,
 actuator forces converted to fingertip newtons by each DOF's open-hand
 lever arm, and Inspire status codes.
 """
@@ -57,6 +59,16 @@ HAND_MAX_RATE = 1.0  # h units per second at speed 1 (about the RH56's 1 s full 
 # object on the approach, the firmer squeeze stops slip on the lift).
 SQUEEZE = 0.3  # h units the bending DOFs close past h
 PREGRASP_MARGIN = 1.0  # h units the bending DOFs open before the approach (1: fully open)
+# The RH56's DOFs are driven by small linear actuators (lead screws), which a load cannot drive
+# back: a DOF advances while its motor's force (capped at the force threshold) beats the load, and
+# stops, but does not give way, when it does not. Modelled as a ratchet on each DOF while it is
+# driven closed (its target at or past it; the thumb rotation too): below the furthest position it
+# reached since the last command, a stiff spring (HOLD_STIFFNESS x the servo gain, up to
+# HOLD_FORCE_FACTOR x the driving force limit) adds to the motor's capped force. No figure is
+# published for the holding limit; the factor is our assumption (1: a plain, backdrivable servo).
+# Single object (seed 0, 88 attempts): 43.2% with plain servos, 51.1% with the ratchet.
+HOLD_FORCE_FACTOR = 3.0
+HOLD_STIFFNESS = 20.0
 _MOVING_RATE = 0.05  # rad/s: a driver joint faster than this is moving
 _REACHED = 0.02  # |h - target| below this counts as the target reached
 _HAND_ACTUATORS = ("little", "ring", "middle", "index", "thumb_bend", "thumb_rotation")
@@ -75,9 +87,12 @@ class SimRobot(Robot):
 
     def __init__(self, scene: Scene, q_home=None, envelope: SafetyEnvelope | None = None, catalog=None,
                  start_tolerance: float = 0.01, control_period: float = CB3_CONTROL_PERIOD,
-                 settle_time: float = 0.1, render_backend: str = "auto"):
+                 settle_time: float = 0.1, render_backend: str = "auto", hold_force_factor: float = HOLD_FORCE_FACTOR):
         if not (start_tolerance > 0 and control_period > 0 and settle_time >= 0):
             raise InputError("start_tolerance and control_period must be positive, settle_time >= 0")
+        if not hold_force_factor >= 1.0:
+            raise InputError(f"hold_force_factor must be >= 1 (1: a backdrivable servo), got {hold_force_factor}")
+        self.hold_force_factor = float(hold_force_factor)
         self.built = build_scene(replace(scene, robot=RobotMount.UR5_HAND), catalog)
         self.model, self.data = self.built.model, self.built.data
         m = self.model
@@ -89,6 +104,7 @@ class SimRobot(Robot):
         self._hand_qpos, self._hand_dof = m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
         self._hand_lo, self._hand_hi = m.actuator_ctrlrange[self._hand_act].T.copy()
         self._hand_forcerange = m.actuator_forcerange[self._hand_act].copy()
+        self._hand_kp = m.actuator_gainprm[self._hand_act, 0].copy()
         self._ff_gain = -m.actuator_biasprm[self._arm_act, 2] / m.actuator_gainprm[self._arm_act, 0]  # kv / kp
         base = m.body(ROBOT_PREFIX + "base").id
         self.T_world_base = np.eye(4)
@@ -117,6 +133,9 @@ class SimRobot(Robot):
         self._hand_target = np.zeros(N_HAND_DOF)  # commanded h
         self._hand_ref = np.zeros(N_HAND_DOF)  # rate-limited h the servos see now
         self._hand_rate = np.full(N_HAND_DOF, HAND_MAX_RATE)
+        self._drive_range = self._hand_forcerange.copy()  # the driving force limits (set_hand's force)
+        self._floor = np.full(N_HAND_DOF, -np.inf)  # ratchet: the furthest closing position since the command
+        self._set_servo(np.zeros(N_HAND_DOF, dtype=bool))
         d.ctrl[self._hand_act] = self._hand_lo
         mujoco.mj_forward(self.model, d)
 
@@ -195,10 +214,35 @@ class SimRobot(Robot):
         dt = self.model.opt.timestep
         gap = self._hand_target - self._hand_ref
         self._hand_ref += np.clip(gap, -self._hand_rate * dt, self._hand_rate * dt)
-        self.data.ctrl[self._hand_act] = self._hand_lo + self._hand_ref * (self._hand_hi - self._hand_lo)
+        ctrl = self._hand_lo + self._hand_ref * (self._hand_hi - self._hand_lo)
+        if self.hold_force_factor > 1.0:
+            ctrl = self._ratchet(ctrl)
+        self.data.ctrl[self._hand_act] = ctrl
         mujoco.mj_step(self.model, self.data)
         for monitor in self.on_step:
             monitor(self)
+
+    def _ratchet(self, ctrl: np.ndarray) -> np.ndarray:
+        """Servo targets (6,) with the lead screws' ratchet (see ``HOLD_FORCE_FACTOR``) on the DOFs driven closed."""
+        q = self.data.qpos[self._hand_qpos]
+        closing = ctrl >= q
+        self._floor = np.where(closing, np.maximum(self._floor, q), -np.inf)
+        back = closing & (q < self._floor)  # the load drives the DOF back: the screw holds
+        self._set_servo(back)
+        if back.any():
+            lo, hi = self._drive_range.T
+            motor = np.clip(self._hand_kp * (ctrl - q), lo, hi)  # what the motor pushes with, capped
+            stiff = HOLD_STIFFNESS * self._hand_kp
+            ctrl = np.where(back, self._floor + motor / stiff, ctrl)  # force = stiff (floor - q) + motor
+        return ctrl
+
+    def _set_servo(self, hold: np.ndarray) -> None:
+        """Each hand servo's gain and force limit: stiff with the holding limit where ``hold`` (6,) bool."""
+        kp = np.where(hold, HOLD_STIFFNESS * self._hand_kp, self._hand_kp)
+        self.model.actuator_gainprm[self._hand_act, 0] = kp
+        self.model.actuator_biasprm[self._hand_act, 1] = -kp
+        self.model.actuator_forcerange[self._hand_act] = np.where(
+            hold[:, None], self.hold_force_factor * self._drive_range, self._drive_range)
 
     def follow_trajectory(self, q, dt) -> None:
         self._require_open()
@@ -245,7 +289,9 @@ class SimRobot(Robot):
         if speed is not None:
             self._hand_rate = speed * HAND_MAX_RATE
         if force is not None:
-            self.model.actuator_forcerange[self._hand_act] = self._hand_forcerange * force[:, None]
+            self._drive_range = self._hand_forcerange * force[:, None]
+        self._floor[known] = -np.inf  # a new command: the ratchet starts again from where the DOF is
+        self._set_servo(np.zeros(N_HAND_DOF, dtype=bool))
 
     def wait_until_settled(self, timeout: float = 3.0, poll_s: float = 0.01, stable_s: float = 0.1) -> HandState:
         """Steps the simulation until no hand DOF moves and h has been still for ``stable_s`` (sim) s.

@@ -107,6 +107,41 @@ def test_set_hand_reaches_h(robot):
     np.testing.assert_allclose(state.h[[0, 1, 5]], [0.6, 0.0, 0.8], atol=HAND_TOL)
 
 
+HOLD_DRIFT_TOL = 0.02  # rad: how far a self-locking DOF may give way under a load below its holding limit
+GIVE_WAY = 0.1  # rad: a load above the limit (or a backdrivable servo) moves the DOF at least this far
+
+
+def _pushed_open(robot, load_factor: float) -> float:
+    """The index finger closed to h 0.5, then an opening torque of load_factor x its driving limit for 0.5 s:
+    how far (rad) it gave way."""
+    m, d = robot.model, robot.data
+    act = m.actuator("robot/index").id
+    joint = m.actuator_trnid[act, 0]
+    robot.set_hand(np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.0]))
+    robot.wait_until_settled()
+    before = float(d.qpos[m.jnt_qposadr[joint]])
+    d.qfrc_applied[m.jnt_dofadr[joint]] = -load_factor * m.actuator_forcerange[act, 1]
+    robot.step(0.5)
+    d.qfrc_applied[:] = 0.0
+    return before - float(d.qpos[m.jnt_qposadr[joint]])
+
+
+def test_hand_dofs_hold_against_a_load_like_lead_screws(can):
+    """A load twice the driving limit does not drive a finger back (the RH56's screws); a plain servo gives
+    way; a load over the holding limit moves it."""
+    held = SimRobot(_scene(can))
+    plain = SimRobot(_scene(can), hold_force_factor=1.0)
+    try:
+        assert _pushed_open(held, 2.0) < HOLD_DRIFT_TOL
+        assert _pushed_open(plain, 2.0) > GIVE_WAY
+        assert _pushed_open(held, 1.5 * held.hold_force_factor) > GIVE_WAY
+    finally:
+        held.close()
+        plain.close()
+    with pytest.raises(InputError, match="hold_force_factor"):
+        SimRobot(_scene(can), hold_force_factor=0.5)
+
+
 def test_closed_robot_refuses_commands(can):
     r = SimRobot(_scene(can))
     r.close()
