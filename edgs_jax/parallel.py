@@ -8,7 +8,8 @@ devices; ``shard_batch`` splits a batch's leading axis across them
     import jax
     from edgs_jax import parallel
     parallel.use_cpu_cores()          # before JAX's first computation
-    fk = parallel.shard_batch(lambda q: kernels.forward_kinematics_batch(hand, q))
+    fk = parallel.shard_batch(lambda q: kernels.forward_kinematics_batch(hand, q, chunk=512))
+    qpos = jax.device_put(qpos, parallel.batch_sharding())   # optional: split once
     xpos, xquat = fk(qpos)            # qpos (n, nq) -> (n, nbody, 3), (n, nbody, 4)
 
 Measured (``experiments/bench_fk.py``, 2-core CPU, hand FK at 65,536):
@@ -24,7 +25,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh
+from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 
@@ -47,6 +48,16 @@ def use_cpu_cores(n: int | None = None) -> int:
                 f"JAX's CPU backend already started with {have} device(s); call use_cpu_cores({n}) "
                 "right after importing jax, before any computation") from None
     return len(jax.devices("cpu"))
+
+
+def batch_sharding(devices=None) -> NamedSharding:
+    """The sharding ``shard_batch`` splits a batch with: leading axis across ``devices`` (default: all CPU devices).
+
+    ``jax.device_put(x, batch_sharding())`` places a batch once, so repeated
+    calls on it skip the split (x's leading axis must divide by the device count).
+    """
+    devices = list(devices) if devices is not None else jax.devices("cpu")
+    return NamedSharding(Mesh(np.array(devices), ("batch",)), P("batch"))
 
 
 def shard_batch(fn: Callable, in_axes=0, devices=None) -> Callable:

@@ -7,7 +7,8 @@ joints), batch 1, 1024 and 65,536 by default:
   ``jit(forward_kinematics_batch)`` (the same vmap in 2048-configuration
   chunks, ``lax.map``); float32. ``ours_sharded``: the chunked kernel
   with the batch split across one JAX CPU device per core
-  (``edgs_jax.parallel``), so ours uses the cores torch's threads and
+  (``edgs_jax.parallel``, 512-configuration chunks, the batch placed
+  across the devices once), so ours uses the cores torch's threads and
   MuJoCo's thread pool use.
 - pytorch-kinematics (CPU, its MJCF loader on the same file, float32).
 - MuJoCo C: ``mj_kinematics`` in a Python loop, one configuration per call
@@ -74,31 +75,37 @@ def _best_rate(fn, n_configs: int, min_time: float, rounds: int) -> float:
 def _ours(hand, qpos: np.ndarray, min_time: float, rounds: int) -> dict:
     q = jnp.asarray(qpos, jnp.float32)
     out = {}
+    n_dev = len(jax.devices("cpu"))
+    # The sharded variant gets the batch placed across the devices once, as a user places theirs.
+    q_split = jax.device_put(q, parallel.batch_sharding()) if len(qpos) % n_dev == 0 else q
     variants = {
-        "ours_vmap": jax.jit(jax.vmap(K.forward_kinematics, in_axes=(None, 0))),
-        "ours_chunked": jax.jit(K.forward_kinematics_batch),
-        "ours_sharded": _sharded(hand),
+        "ours_vmap": (jax.jit(jax.vmap(K.forward_kinematics, in_axes=(None, 0))), q),
+        "ours_chunked": (jax.jit(K.forward_kinematics_batch), q),
+        "ours_sharded": (_sharded(hand), q_split),
     }
-    for name, fn in variants.items():
+    for name, (fn, x) in variants.items():
         jax.config.update("jax_enable_compilation_cache", False)  # a real XLA compile, not a cache load
         start = time.perf_counter()
         if hasattr(fn, "lower"):
-            fn.lower(hand, q).compile()
+            fn.lower(hand, x).compile()
         else:  # the sharded wrapper compiles on its first call
-            jax.block_until_ready(fn(hand, q))
+            jax.block_until_ready(fn(hand, x))
         compile_s = time.perf_counter() - start
         jax.config.update("jax_enable_compilation_cache", True)
         start = time.perf_counter()
-        xpos, _ = jax.block_until_ready(fn(hand, q))  # first call: trace, compiled program from memory, run
+        xpos, _ = jax.block_until_ready(fn(hand, x))  # first call: trace, compiled program from memory, run
         first_s = time.perf_counter() - start
-        rate = _best_rate(lambda: jax.block_until_ready(fn(hand, q)), len(qpos), min_time, rounds)
+        rate = _best_rate(lambda: jax.block_until_ready(fn(hand, x)), len(qpos), min_time, rounds)
         out[name] = {"configs_per_s": rate, "compile_s": compile_s, "first_call_s": first_s, "xpos": np.asarray(xpos)}
     return out
 
 
+SHARDED_CHUNK = 512  # configurations per chunk on each device (two devices ran 4.3 M/s at 512, 3.2 M/s at 2048)
+
+
 def _sharded(hand):
     """``forward_kinematics_batch`` on one CPU device per core, as ``fn(hand, q)``."""
-    fk = parallel.shard_batch(lambda q: K.forward_kinematics_batch(hand, q))
+    fk = parallel.shard_batch(lambda q: K.forward_kinematics_batch(hand, q, chunk=SHARDED_CHUNK))
     return lambda _hand, q: fk(q)
 
 
