@@ -36,7 +36,7 @@ def use_cpu_cores(n: int | None = None) -> int:
     backend starts). Called later with a different count it raises
     ``RuntimeError`` saying so; with the count already in place it is a no-op.
     """
-    n = int(n if n is not None else (os.cpu_count() or 1))
+    n = int(n if n is not None else _cores())
     if n < 1:
         raise ValueError(f"use_cpu_cores needs n >= 1, got {n}")
     try:
@@ -48,6 +48,14 @@ def use_cpu_cores(n: int | None = None) -> int:
                 f"JAX's CPU backend already started with {have} device(s); call use_cpu_cores({n}) "
                 "right after importing jax, before any computation") from None
     return len(jax.devices("cpu"))
+
+
+def _cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS reports one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 def batch_sharding(devices=None) -> NamedSharding:
@@ -66,10 +74,12 @@ def shard_batch(fn: Callable, in_axes=0, devices=None) -> Callable:
     fn: maps its positional arguments to a pytree of arrays with a leading
     batch axis n; no cross-row dependence (each row's result depends only on
     its inputs, as under ``vmap``). in_axes: 0 (every argument batched) or a
-    tuple with 0 (array with leading axis n) or None (any pytree, given whole
-    to every device) per argument. Returns a function of the same arguments.
-    A batch that does not divide by the device count is padded with copies
-    of its last row, and the padding is cut from the result.
+    tuple with 0 (array with leading axis n) or None (a pytree of arrays given
+    whole to every device; its leaves are traced, so static values such as a
+    chunk size belong in ``fn``'s closure) per argument. Returns a function of
+    the same arguments. A batch that does not divide by the device count is
+    padded with copies of its last row, and the padding is cut from the
+    result; an empty batch raises ``ValueError``.
     """
     devices = list(devices) if devices is not None else jax.devices("cpu")
     ndev = len(devices)

@@ -54,8 +54,8 @@ from edgs_kernels.ur5 import ur5_ik_nearest
 # Flange at base (0.0, -0.40, 0.50), fingers down: beside the table, out of the overhead camera's view.
 HOME_Q = np.array([4.989, -2.887, 1.142, 0.175, -1.571, 0.276])
 HAND_MAX_RATE = 1.0  # h units per second at speed 1 (about the RH56's 1 s full stroke)
-# Grasp execution (measured on the single-object experiment, 44 trials: 43% success with these,
-# 9% with a 0.2 pre-shape margin and a 0.1 squeeze; the open pre-shape keeps the fingers off the
+# Grasp execution (measured on the single-object experiment with plain servos, 44 trials: 43%
+# success with these, 9% with a 0.2 pre-shape margin and a 0.1 squeeze; the open pre-shape keeps the fingers off the
 # object on the approach, the firmer squeeze stops slip on the lift).
 SQUEEZE = 0.3  # h units the bending DOFs close past h
 PREGRASP_MARGIN = 1.0  # h units the bending DOFs open before the approach (1: fully open)
@@ -63,12 +63,13 @@ PREGRASP_MARGIN = 1.0  # h units the bending DOFs open before the approach (1: f
 # back: a DOF advances while its motor's force (capped at the force threshold) beats the load, and
 # stops, but does not give way, when it does not. Modelled as a ratchet on each DOF while it is
 # driven closed (its target at or past it; the thumb rotation too): below the furthest position it
-# reached since the last command, a stiff spring (HOLD_STIFFNESS x the servo gain, up to
-# HOLD_FORCE_FACTOR x the driving force limit) adds to the motor's capped force. No figure is
-# published for the holding limit; the factor is our assumption (1: a plain, backdrivable servo).
+# reached since the last command, a stiff spring (HOLD_STIFFNESS x the servo gain) adds to the
+# motor's capped force, the two together capped at HOLD_FORCE_FACTOR x the driving limit. No figure
+# is published for the holding limit; the factor is our assumption (1: a plain, backdrivable servo).
 # Single object (seed 0, 88 attempts): 43.2% with plain servos, 51.1% with the ratchet.
 HOLD_FORCE_FACTOR = 3.0
 HOLD_STIFFNESS = 20.0
+_RATCHET_TOL = 1e-9  # rad
 _MOVING_RATE = 0.05  # rad/s: a driver joint faster than this is moving
 _REACHED = 0.02  # |h - target| below this counts as the target reached
 _HAND_ACTUATORS = ("little", "ring", "middle", "index", "thumb_bend", "thumb_rotation")
@@ -225,7 +226,7 @@ class SimRobot(Robot):
     def _ratchet(self, ctrl: np.ndarray) -> np.ndarray:
         """Servo targets (6,) with the lead screws' ratchet (see ``HOLD_FORCE_FACTOR``) on the DOFs driven closed."""
         q = self.data.qpos[self._hand_qpos]
-        closing = ctrl >= q
+        closing = ctrl >= q - _RATCHET_TOL  # a held target equal to q (``stop``) keeps holding
         self._floor = np.where(closing, np.maximum(self._floor, q), -np.inf)
         back = closing & (q < self._floor)  # the load drives the DOF back: the screw holds
         self._set_servo(back)

@@ -21,7 +21,8 @@ Throughput is configurations per second, best of several timed rounds
 (each round at least ``--min-time`` seconds). Cold start is reported apart
 from the warm rate: the XLA compile (lower + compile, persistent cache
 off, the first compile of that program in the process) and the first
-call after it (trace + run). Agreement: max |xpos - MuJoCo| in metres.
+call after it (trace + run); for ``ours_sharded`` the compile figure is its
+first call (trace, compile and one run). Agreement: max |xpos - MuJoCo| in metres.
 
     python -m experiments.bench_fk [--quick] [--json PATH] [--seed N] [--batches 1,1024,65536]
 """

@@ -295,18 +295,22 @@ def approach_until_contact(
     The hand at ``h_pre`` (nu,) starts ``travel`` m back from the wrist pose
     (wrist_pos (3,), wrist_rot (3,) or (3, 3), world) along minus its +x axis
     and moves forward up to ``travel`` m past it. Each of ``steps`` advances
-    moves by the hand's clearance c (every sample point that can lead the
-    approach, ``points.approach``: its distance to the
-    object less its radius, which no point can close in less than c: the
-    field is a distance) or by ``2 travel / (APPROACH_GRID - 1)``, whichever
-    is larger, so a far hand jumps and a near one walks the grid; the first
+    moves by the hand's clearance c (over the sample points that can lead
+    the approach, ``points.approach``: the least distance to the object less
+    the point's radius; a distance field cannot be crossed in less, up to the
+    voxel field's interpolation, which the bisection absorbs when an advance
+    lands inside) or by ``2 travel / (APPROACH_GRID - 1)``, whichever is
+    larger, so a far hand jumps and a near one walks the grid (a feature
+    thinner than a grid step can be crossed, as with a fixed grid). The first
     advance that touches brackets the contact, and bisection shrinks the
-    bracket for the remaining iterations (``refine`` plus the advances left). The stop is the bracket's clear side. Returns
-    ``(offset () m along hand +x, touched () bool, clear_at_start () bool)``:
-    a hand that reaches +travel untouched stops there; one still short of it
-    after ``steps`` advances (sliding past the object, clearance below the
-    grid step all the way) stops where it got, untouched; a hand already
-    touching at -travel reports ``clear_at_start`` False.
+    bracket for the remaining iterations (``refine`` plus the advances left);
+    the stop is the bracket's clear side. Returns ``(offset () m along hand
+    +x, touched () bool, clear_at_start () bool)``: a hand that reaches
+    +travel untouched stops there; one still short of it after ``steps``
+    advances (sliding past the object, clearance below the grid step all the
+    way) stops where it got, untouched; a hand whose leading points already
+    touch at -travel reports ``clear_at_start`` False (its offset is then
+    meaningless).
     """
     wrist_pos, h_pre = jnp.asarray(wrist_pos), jnp.asarray(h_pre)
     dtype = wrist_pos.dtype

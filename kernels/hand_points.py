@@ -185,6 +185,7 @@ def hand_points(
 
 APPROACH_AXIS = np.array([1.0, 0.0, 0.0])  # hand frame: the palm normal, the guarded approach's direction
 _INSIDE_TOL = 1e-6  # m: a point this far inside another box counts as interior
+_FACE_TOL = 1e-6  # m: a point this close to a face's plane lies on it (float32 models round ~1e-8)
 
 
 def approach_points(hand: KinematicTree, points: HandPoints, axis: np.ndarray = APPROACH_AXIS) -> np.ndarray:
@@ -223,9 +224,9 @@ def approach_points(hand: KinematicTree, points: HandPoints, axis: np.ndarray = 
         R_body = np.asarray(quat_to_mat(jnp.asarray(xquat[body[i]])), dtype=np.float64)
         q = xpos[body[i]] + R_body @ local[i]  # hand frame
         u = R.T @ (q - c)  # in its own box's frame
-        on_face = np.abs(np.abs(u) - size) <= 1e-9  # the faces the point lies on
+        on_face = np.abs(np.abs(u) - size) <= _FACE_TOL  # the faces the point lies on
         normals = (R * np.sign(u)[None, :])[:, on_face]  # (3, faces) outward, hand frame
-        if not np.any(axis @ normals >= -1e-9):
+        if on_face.any() and not np.any(axis @ normals >= -1e-9):
             keep[i] = False
             continue
         for g in boxes:

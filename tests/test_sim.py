@@ -120,7 +120,7 @@ def _pushed_open(robot, load_factor: float) -> float:
     robot.set_hand(np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.0]))
     robot.wait_until_settled()
     before = float(d.qpos[m.jnt_qposadr[joint]])
-    d.qfrc_applied[m.jnt_dofadr[joint]] = -load_factor * m.actuator_forcerange[act, 1]
+    d.qfrc_applied[m.jnt_dofadr[joint]] = -load_factor * robot._hand_forcerange[3, 1]  # the driving limit
     robot.step(0.5)
     d.qfrc_applied[:] = 0.0
     return before - float(d.qpos[m.jnt_qposadr[joint]])
@@ -132,7 +132,7 @@ def test_hand_dofs_hold_against_a_load_like_lead_screws(can):
     held = SimRobot(_scene(can))
     plain = SimRobot(_scene(can), hold_force_factor=1.0)
     try:
-        assert _pushed_open(held, 2.0) < HOLD_DRIFT_TOL
+        assert abs(_pushed_open(held, 2.0)) < HOLD_DRIFT_TOL
         assert _pushed_open(plain, 2.0) > GIVE_WAY
         assert _pushed_open(held, 1.5 * held.hold_force_factor) > GIVE_WAY
     finally:
