@@ -136,6 +136,7 @@ class SimRobot(Robot):
         self._hand_rate = np.full(N_HAND_DOF, HAND_MAX_RATE)
         self._drive_range = self._hand_forcerange.copy()  # the driving force limits (set_hand's force)
         self._floor = np.full(N_HAND_DOF, -np.inf)  # ratchet: the furthest closing position since the command
+        self._holding = None  # the hold mask the servos are set for (None: not set yet)
         self._set_servo(np.zeros(N_HAND_DOF, dtype=bool))
         d.ctrl[self._hand_act] = self._hand_lo
         mujoco.mj_forward(self.model, d)
@@ -238,7 +239,12 @@ class SimRobot(Robot):
         return ctrl
 
     def _set_servo(self, hold: np.ndarray) -> None:
-        """Each hand servo's gain and force limit: stiff with the holding limit where ``hold`` (6,) bool."""
+        """Each hand servo's gain and force limit: stiff with the holding limit where ``hold`` (6,) bool.
+
+        Writes the model only when the mask changes (this runs every physics step)."""
+        if self._holding is not None and np.array_equal(hold, self._holding):
+            return
+        self._holding = hold.copy()
         kp = np.where(hold, HOLD_STIFFNESS * self._hand_kp, self._hand_kp)
         self.model.actuator_gainprm[self._hand_act, 0] = kp
         self.model.actuator_biasprm[self._hand_act, 1] = -kp
@@ -292,6 +298,7 @@ class SimRobot(Robot):
         if force is not None:
             self._drive_range = self._hand_forcerange * force[:, None]
         self._floor[known] = -np.inf  # a new command: the ratchet starts again from where the DOF is
+        self._holding = None  # the driving limits may have changed: write the servos again
         self._set_servo(np.zeros(N_HAND_DOF, dtype=bool))
 
     def wait_until_settled(self, timeout: float = 3.0, poll_s: float = 0.01, stable_s: float = 0.1) -> HandState:

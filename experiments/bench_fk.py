@@ -41,9 +41,6 @@ import platform  # noqa: E402
 import time  # noqa: E402
 
 import jax  # noqa: E402
-
-jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)  # one CPU device per core, for ours_sharded
-
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -51,6 +48,8 @@ from experiments._bench import emit  # noqa: E402
 
 from edgs_jax import enable_compilation_cache, parallel, robots  # noqa: E402
 from edgs_jax import kernels as K  # noqa: E402
+
+parallel.use_cpu_cores()  # one CPU device per core, for ours_sharded (before any computation)
 
 DEFAULT_BATCHES = (1, 1024, 65536)
 OURS = ("ours_vmap", "ours_chunked", "ours_sharded")

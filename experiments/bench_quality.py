@@ -28,10 +28,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from experiments._bench import emit
-from jax.sharding import Mesh, NamedSharding
-from jax.sharding import PartitionSpec as P
 
-from edgs_jax import enable_compilation_cache
+from edgs_jax import enable_compilation_cache, parallel
 from edgs_kernels import quality, wrench
 from experiments.quality_reference import lp_force_closure, qhull_epsilon, random_contact_sets
 
@@ -46,14 +44,10 @@ def _wrenches(n: int, seed: int) -> np.ndarray:
 
 def _time_ours(w: np.ndarray, dtype, budget: int) -> dict:
     kernel = jax.vmap(lambda x: quality.grasp_quality(x, budget=budget))
-    devices = jax.devices()
-    if len(devices) > 1 and len(w) % len(devices) == 0:  # one shard of the batch per CPU device
-        mesh = Mesh(np.array(devices), ("batch",))
-        fn = jax.jit(jax.shard_map(kernel, mesh=mesh, in_specs=P("batch"), out_specs=P("batch"), check_vma=False))
-        x = jax.device_put(jnp.asarray(w, dtype), NamedSharding(mesh, P("batch")))
-    else:
-        fn = jax.jit(kernel)
-        x = jnp.asarray(w, dtype)
+    fn = parallel.shard_batch(kernel)  # one shard of the batch per CPU device (plain jit on one)
+    x = jnp.asarray(w, dtype)
+    if len(jax.devices("cpu")) > 1 and len(w) % len(jax.devices("cpu")) == 0:
+        x = jax.device_put(x, parallel.batch_sharding())  # placed once
     t0 = time.perf_counter()
     eps, fc = jax.block_until_ready(fn(x))
     first = time.perf_counter() - t0
@@ -137,8 +131,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--sweep", type=str, default="48,64,80,96,128", help="budgets for the accuracy/speed sweep ('' to skip)")
     parser.add_argument("--json", type=str, default=None, help="also write the JSON line to this path")
     args = parser.parse_args(argv)
-    if args.devices > 1:  # read when the CPU backend starts, i.e. before the first computation
-        os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={args.devices}"
+    parallel.use_cpu_cores(args.devices)  # before the first computation
     if args.quick:
         args.num, args.ref_subset, args.sweep = 256, 64, "48"
     if not args.no_cache:

@@ -207,34 +207,30 @@ def approach_points(hand: KinematicTree, points: HandPoints, axis: np.ndarray = 
     if not static_box.any():
         return np.arange(len(group))
     xpos, xquat = (np.asarray(a, dtype=np.float64) for a in forward_kinematics(hand, jnp.zeros(hand.nq)))
-    keep = np.ones(len(group), dtype=bool)
+    R_body = np.asarray(quat_to_mat(jnp.asarray(xquat)), dtype=np.float64)  # (nbody, 3, 3), one call
+    R_geom_local = np.asarray(quat_to_mat(jnp.asarray(_concrete(hand.geom_quat, "geom_quat"))), dtype=np.float64)
     geom_pos = _concrete(hand.geom_pos, "geom_pos")
     geom_size = _concrete(hand.geom_size, "geom_size")
+    local = _concrete(points.local, "local")
     boxes = sorted(set(geom[static_box].tolist()))
-    frames = {}
+    frames = {}  # box geom -> (centre (3,), rotation (3, 3), half sizes (3,)), hand frame
     for g in boxes:
         b = hand.geom_bodyid[g]
-        R_body = np.asarray(quat_to_mat(jnp.asarray(xquat[b])), dtype=np.float64)
-        R_geom = R_body @ np.asarray(quat_to_mat(jnp.asarray(_concrete(hand.geom_quat, "geom_quat")[g])), dtype=np.float64)
-        frames[g] = (xpos[b] + R_body @ geom_pos[g], R_geom, geom_size[g])
-    local = _concrete(points.local, "local")
-    body = np.asarray(points.body)
-    for i in np.flatnonzero(static_box):
-        c, R, size = frames[geom[i]]
-        R_body = np.asarray(quat_to_mat(jnp.asarray(xquat[body[i]])), dtype=np.float64)
-        q = xpos[body[i]] + R_body @ local[i]  # hand frame
-        u = R.T @ (q - c)  # in its own box's frame
-        on_face = np.abs(np.abs(u) - size) <= _FACE_TOL  # the faces the point lies on
-        normals = (R * np.sign(u)[None, :])[:, on_face]  # (3, faces) outward, hand frame
-        if on_face.any() and not np.any(axis @ normals >= -1e-9):
-            keep[i] = False
-            continue
-        for g in boxes:
-            if g != geom[i]:
-                c2, R2, size2 = frames[g]
-                if np.all(np.abs(R2.T @ (q - c2)) < size2 - _INSIDE_TOL):
-                    keep[i] = False
-                    break
+        frames[g] = (xpos[b] + R_body[b] @ geom_pos[g], R_body[b] @ R_geom_local[g], geom_size[g])
+    keep = np.ones(len(group), dtype=bool)
+    for g in boxes:
+        idx = np.flatnonzero(static_box & (geom == g))
+        b = hand.geom_bodyid[g]
+        q = xpos[b] + local[idx] @ R_body[b].T  # (k, 3) hand frame
+        c, R, size = frames[g]
+        u = (q - c) @ R  # in the box's own frame
+        on_face = np.abs(np.abs(u) - size) <= _FACE_TOL  # (k, 3) the faces each point lies on
+        facing = (np.sign(u) * (axis @ R)[None, :]) >= -1e-9  # outward normal of face k . axis >= 0
+        keep[idx] = ~on_face.any(axis=1) | (on_face & facing).any(axis=1)
+        for g2 in boxes:
+            if g2 != g:
+                c2, R2, size2 = frames[g2]
+                keep[idx] &= ~np.all(np.abs((q - c2) @ R2) < size2 - _INSIDE_TOL, axis=1)
     return np.flatnonzero(keep)
 
 
