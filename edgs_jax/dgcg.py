@@ -17,6 +17,14 @@ feature vector V), one per approach mode:
   GRASP_Z)`` in the hand frame, ``r`` the depth of the object's seen face in
   front of the centre along the approach (capped by the hand's opening), so
   the palm starts just touching the near face.
+Two more modes, from straight above onto the top (``top_modes``): the palm
+down ``TOP_DEPTH`` above the grasp centre at the middle of the target's top,
+the knuckle row across the robot's direction (and rolled). The grasp
+centre's hints above all degenerate for an upright object (V vertical), and
+an upright object wider than the open hand cannot be enclosed from the side:
+the top modes take part in the search only for such objects
+(``wide_upright``: a jug, a paper-towel roll), where the fingers hook over
+the rim and the thumb closes on the outside.
 The planner evaluates the workspace/object intersection around every mode
 and keeps the best as D.
 """
@@ -47,6 +55,16 @@ APPROACHES = ((1.0, 0.3), (1.0, 1.0), (0.0, 1.0))
 CENTER_RADIUS = 0.01  # m, column of the solid under C* whose median height is the grasp centre's
 GRASP_Z = 0.15  # m, height of the grasp point above the wrist along the fingers
 MAX_HALF_WIDTH = 0.04  # m, the widest half width the open hand encloses (palm to open thumb ~80 mm)
+TOP_DEPTH = 0.03  # m, the top modes' grasp centre below the target's highest point
+TOP_BAND = 0.006  # m: target points this close to the highest point form its top
+# The top modes are searched for an upright target (V within 30 degrees of vertical) whose smallest
+# horizontal width (the solid's least extent over horizontal directions) exceeds the open hand's
+# 2 x MAX_HALF_WIDTH by 2 cm. Measured (single object, 88 trials): searched for every object, the
+# top modes win on boxes and bottles too and lose there (48.9% overall against 51.1%).
+UPRIGHT_COS = 0.866
+TOP_MIN_WIDTH = 2 * MAX_HALF_WIDTH + 0.02
+NUM_TOP_MODES = 2
+WIDTH_DIRECTIONS = 18  # horizontal directions (every 10 degrees) the smallest width is taken over
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,7 +221,8 @@ def nominal_modes(features: ObjectFeatures, target: Target, base_position: np.nd
     (knuckle row along V) and its roll by 90 degrees (knuckle row across V).
     The grasp point ``g = (palm_x + r, 0, GRASP_Z)`` in the hand frame meets
     the grasp centre, ``r`` the depth of the object's seen face in front of
-    it along the palm normal (capped by the hand's opening).
+    it along the palm normal (capped by the hand's opening). The last
+    ``NUM_TOP_MODES`` are :func:`top_modes` (searched where :func:`wide_upright`).
     """
     v = np.asarray(features.feature_axis, dtype=float)
     c = grasp_center(features, target)
@@ -219,4 +238,32 @@ def nominal_modes(features: ObjectFeatures, target: Target, base_position: np.nd
             near = (c - target.points) @ R[:, 0]
             g = np.array([palm_x + float(np.clip(near.max(), 0.0, MAX_HALF_WIDTH)), 0.0, GRASP_Z])
             modes.append((c - R @ g, R, g))
-    return modes
+    return modes + top_modes(target, side, palm_x)
+
+
+def top_modes(target: Target, side: np.ndarray, palm_x: float):
+    """The ``NUM_TOP_MODES`` modes from straight above: [(p (3,), R (3, 3), g (3,))].
+
+    The grasp centre is the middle of the target's top (its points within ``TOP_BAND`` of the
+    highest), ``TOP_DEPTH`` below it; the palm faces down with the knuckle row across ``side``
+    ((3,) horizontal unit, robot -> target), and rolled by 90 degrees.
+    """
+    top = float(target.points[:, 2].max())
+    band = target.points[target.points[:, 2] > top - TOP_BAND]
+    c_top = np.array([*band[:, :2].mean(axis=0), top - TOP_DEPTH])
+    down = np.array([0.0, 0.0, -1.0])
+    across = np.array([-side[1], side[0], 0.0])
+    R0 = np.stack([down, across, np.cross(down, across)], axis=1)
+    g = np.array([palm_x + TOP_DEPTH, 0.0, GRASP_Z])
+    return [(c_top - R @ g, R, g) for R in (R0, _roll(R0))]
+
+
+def wide_upright(features: ObjectFeatures, target: Target) -> bool:
+    """Whether the top modes join the search: V within 30 degrees of vertical and the solid's
+    smallest horizontal width (its least extent over ``WIDTH_DIRECTIONS`` directions, the
+    caliper width to 1.5%) at least ``TOP_MIN_WIDTH``."""
+    if abs(float(np.asarray(features.feature_axis, dtype=float)[2])) < UPRIGHT_COS:
+        return False
+    angles = np.linspace(0.0, np.pi, WIDTH_DIRECTIONS, endpoint=False)
+    spans = target.solid[:, :2] @ np.stack([np.cos(angles), np.sin(angles)])  # (m, WIDTH_DIRECTIONS)
+    return float((spans.max(axis=0) - spans.min(axis=0)).min()) >= TOP_MIN_WIDTH

@@ -30,7 +30,7 @@ import numpy as np
 
 from edgs_jax import robots
 from edgs_jax.arm_model import wrist_points
-from edgs_jax.dgcg import Target, clutter_points, nominal_modes, prepare_target
+from edgs_jax.dgcg import NUM_TOP_MODES, Target, clutter_points, nominal_modes, prepare_target, wide_upright
 from edgs_jax.dgr import (
     Motions,
     choose_best,
@@ -380,7 +380,9 @@ def plan_grasp(
     # Sampling about the best nominal pose D; where it yields no force closure, about the best pose
     # of the next (mode, pinch direction) group, up to ``nominal_tries`` (same shapes: no recompile).
     group = np.arange(len(grid)) // _GROUP_ROWS
-    order_d, seen = [], set()
+    # The top modes' rows are always evaluated (one grid shape) and searched only for wide upright targets.
+    seen = set() if wide_upright(features, target) else set(range(2 * (len(modes) - NUM_TOP_MODES), group[-1] + 1))
+    order_d = []
     for i in np.argsort(-_grid_score(at_grid), kind="stable"):
         if group[i] not in seen:
             seen.add(group[i])

@@ -1,0 +1,70 @@
+"""DGCG's nominal modes on MuJoCo-rendered scenes: which targets get the top modes, and where
+those modes put the hand.
+
+Reference: the objects' own meshes (their known widths and heights), independent of the
+depth image the planner sees.
+"""
+
+import numpy as np
+import pytest
+
+from edgs_jax import objects
+from edgs_jax.dgcg import (NUM_TOP_MODES, TOP_DEPTH, TOP_MIN_WIDTH, nominal_modes, prepare_target, top_modes,
+                           wide_upright)
+from edgs_jax.features import extract_features
+from edgs_jax.planner import PlannerConfig, default_base_pose, plan_grasp
+from edgs_jax.scene import ObjectPlacement, Scene, render_observation, settle_scene
+from edgs_kernels.rotations import rotvec_to_mat
+from edgs_kernels.stomp import StompConfig
+
+CONFIG = PlannerConfig(num_candidates=1024, stomp=StompConfig(num_iterations=12, num_rollouts=8))
+TOP_TOLERANCE = 0.01  # m, the top modes' grasp centre height vs the mesh's top minus TOP_DEPTH
+FROM_ABOVE = -0.7  # the palm normal's z for a grasp from above
+
+
+def _view(name, yaw=0.0):
+    obj = objects.get(name)
+    half = yaw / 2
+    quat = (np.cos(half), 0.0, 0.0, np.sin(half))
+    scene = settle_scene(Scene(objects=(ObjectPlacement(name, pos=(0.05, 0.0, obj.rest_height + 0.002), quat=quat),)))
+    obs = render_observation(scene)
+    target = prepare_target(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
+    features = extract_features(target.mask, target.depth, obs.K, obs.T_world_camera, points=target.solid)
+    return obj, obs, target, features
+
+
+@pytest.mark.parametrize("name, yaw, expected", [
+    ("pitcher", 0.3, True),          # 140 mm wide, upright
+    ("paper_towel_roll", 0.0, True),  # 120 mm
+    ("pringles_can", 0.0, False),     # 76 mm: the open hand encloses it from the side
+    ("wooden_block", np.pi / 4, False),  # 85 mm square turned 45 degrees: 120 mm across the diagonal
+    ("tape", 0.0, False),             # 110 mm but lying flat: V is horizontal
+])
+def test_top_modes_are_searched_for_wide_upright_targets(name, yaw, expected):
+    obj, _, target, features = _view(name, yaw)
+    ext = obj.mesh.extents
+    assert (min(ext[:2]) >= TOP_MIN_WIDTH and ext[2] > min(ext[:2])) == expected  # the meshes agree
+    assert wide_upright(features, target) == expected
+
+
+def test_top_modes_put_the_palm_above_the_top():
+    obj, _, target, features = _view("pitcher", 0.3)
+    side = np.array([1.0, 0.0, 0.0])
+    top = obj.rest_height + obj.mesh.bounds[1, 2]  # the mesh's top in the world (origin at its base)
+    for p, R, g in top_modes(target, side, palm_x=0.01):
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(R[:, 0], [0.0, 0.0, -1.0], atol=1e-12)  # the palm faces down
+        centre = p + R @ g
+        assert abs(centre[2] - (top - TOP_DEPTH)) < TOP_TOLERANCE
+        assert np.linalg.norm(centre[:2] - target.center[:2]) < 0.5 * min(obj.mesh.extents[:2])
+    modes = nominal_modes(features, target, default_base_pose()[:3, 3], 0.01)
+    assert len(modes) > NUM_TOP_MODES
+    np.testing.assert_allclose(modes[-1][1][:, 0], [0.0, 0.0, -1.0], atol=1e-12)
+
+
+def test_a_jug_is_grasped_from_above():
+    obj, obs, _, _ = _view("pitcher", 0.3)
+    plan = plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu, config=CONFIG)
+    assert plan.force_closure[plan.top3_index[plan.best]]
+    palm_normal = np.asarray(rotvec_to_mat(plan.action[3:6]))[:, 0]
+    assert palm_normal[2] < FROM_ABOVE
