@@ -17,14 +17,15 @@ feature vector V), one per approach mode:
   GRASP_Z)`` in the hand frame, ``r`` the depth of the object's seen face in
   front of the centre along the approach (capped by the hand's opening), so
   the palm starts just touching the near face.
-Two more modes, from straight above onto the top (``top_modes``): the palm
-down ``TOP_DEPTH`` above the grasp centre at the middle of the target's top,
-the knuckle row across the robot's direction (and rolled). The grasp
-centre's hints above all degenerate for an upright object (V vertical), and
-an upright object wider than the open hand cannot be enclosed from the side:
-the top modes take part in the search only for such objects
-(``wide_upright``: a jug, a paper-towel roll), where the fingers hook over
-the rim and the thumb closes on the outside.
+Two more modes come from straight above (``top_modes``): the palm faces
+down at the height of the target's top, the grasp centre ``TOP_DEPTH``
+below the middle of the top, the knuckle row across the robot's direction
+(and rolled). For an upright object (V vertical) every approach hint above
+is parallel to V and falls back to the side, and an upright object wider
+than the open hand cannot be enclosed from the side: the top modes take
+part in the search only for such objects (``wide_upright``: a jug, a
+paper-towel roll), where the fingers hook over the rim and the thumb closes
+on the outside.
 The planner evaluates the workspace/object intersection around every mode
 and keeps the best as D.
 """
@@ -36,6 +37,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 from scipy import ndimage
+from scipy.spatial import ConvexHull, QhullError
 
 from edgs_jax.errors import InputError
 from edgs_jax.features import ObjectFeatures
@@ -57,14 +59,12 @@ GRASP_Z = 0.15  # m, height of the grasp point above the wrist along the fingers
 MAX_HALF_WIDTH = 0.04  # m, the widest half width the open hand encloses (palm to open thumb ~80 mm)
 TOP_DEPTH = 0.03  # m, the top modes' grasp centre below the target's highest point
 TOP_BAND = 0.006  # m: target points this close to the highest point form its top
-# The top modes are searched for an upright target (V within 30 degrees of vertical) whose smallest
-# horizontal width (the solid's least extent over horizontal directions) exceeds the open hand's
-# 2 x MAX_HALF_WIDTH by 2 cm. Measured (single object, 88 trials): searched for every object, the
+# The top modes are searched for an upright target (V within 30 degrees of vertical) whose least
+# horizontal width (the solid's) is at least the open hand's 2 x MAX_HALF_WIDTH plus 2 cm. Measured (single object, 88 trials): searched for every object, the
 # top modes win on boxes and bottles too and lose there (48.9% overall against 51.1%).
 UPRIGHT_COS = 0.866
 TOP_MIN_WIDTH = 2 * MAX_HALF_WIDTH + 0.02
 NUM_TOP_MODES = 2
-WIDTH_DIRECTIONS = 18  # horizontal directions (every 10 degrees) the smallest width is taken over
 
 
 @dataclass(frozen=True, eq=False)
@@ -260,10 +260,20 @@ def top_modes(target: Target, side: np.ndarray, palm_x: float):
 
 def wide_upright(features: ObjectFeatures, target: Target) -> bool:
     """Whether the top modes join the search: V within 30 degrees of vertical and the solid's
-    smallest horizontal width (its least extent over ``WIDTH_DIRECTIONS`` directions, the
-    caliper width to 1.5%) at least ``TOP_MIN_WIDTH``."""
+    least horizontal width (:func:`min_width`) at least ``TOP_MIN_WIDTH``."""
     if abs(float(np.asarray(features.feature_axis, dtype=float)[2])) < UPRIGHT_COS:
         return False
-    angles = np.linspace(0.0, np.pi, WIDTH_DIRECTIONS, endpoint=False)
-    spans = target.solid[:, :2] @ np.stack([np.cos(angles), np.sin(angles)])  # (m, WIDTH_DIRECTIONS)
-    return float((spans.max(axis=0) - spans.min(axis=0)).min()) >= TOP_MIN_WIDTH
+    return min_width(target.solid[:, :2]) >= TOP_MIN_WIDTH
+
+
+def min_width(xy: np.ndarray) -> float:
+    """The least width (m) of points (n, 2) over all directions (rotating calipers on the convex
+    hull: the least over hull edges of the extent along the edge's normal); 0 if degenerate."""
+    try:
+        hull = xy[ConvexHull(xy).vertices]
+    except QhullError:
+        return 0.0
+    edges = np.roll(hull, -1, axis=0) - hull
+    normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1) / np.linalg.norm(edges, axis=1, keepdims=True)
+    spans = hull @ normals.T  # (vertices, edges)
+    return float((spans.max(axis=0) - spans.min(axis=0)).min())

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from edgs_jax import objects
-from edgs_jax.dgcg import (NUM_TOP_MODES, TOP_DEPTH, TOP_MIN_WIDTH, nominal_modes, prepare_target, top_modes,
-                           wide_upright)
+from edgs_jax.dgcg import (NUM_TOP_MODES, TOP_DEPTH, TOP_MIN_WIDTH, min_width, nominal_modes, prepare_target,
+                           top_modes, wide_upright)
 from edgs_jax.features import extract_features
 from edgs_jax.planner import PlannerConfig, default_base_pose, plan_grasp
 from edgs_jax.scene import ObjectPlacement, Scene, render_observation, settle_scene
@@ -20,6 +20,8 @@ from edgs_kernels.stomp import StompConfig
 CONFIG = PlannerConfig(num_candidates=1024, stomp=StompConfig(num_iterations=12, num_rollouts=8))
 TOP_TOLERANCE = 0.01  # m, the top modes' grasp centre height vs the mesh's top minus TOP_DEPTH
 FROM_ABOVE = -0.7  # the palm normal's z for a grasp from above
+STRAIGHT_DOWN = -0.99  # the palm normal's z of a top mode's nominal pose (exactly -1)
+WIDTH_TOLERANCE = 1e-4  # m, min_width vs a dense scan of directions
 
 
 def _view(name, yaw=0.0):
@@ -47,19 +49,38 @@ def test_top_modes_are_searched_for_wide_upright_targets(name, yaw, expected):
     assert wide_upright(features, target) == expected
 
 
+def test_min_width_matches_a_dense_scan_of_directions():
+    rng = np.random.default_rng(3)
+    angles = np.linspace(0.0, np.pi, 36000, endpoint=False)
+    directions = np.stack([np.cos(angles), np.sin(angles)])
+    for _ in range(20):
+        pts = rng.normal(size=(int(rng.integers(3, 200)), 2)) * rng.uniform(0.01, 0.1, size=2)
+        pts = pts @ np.linalg.qr(rng.normal(size=(2, 2)))[0]
+        spans = pts @ directions
+        reference = float((spans.max(axis=0) - spans.min(axis=0)).min())
+        assert abs(min_width(pts) - reference) < WIDTH_TOLERANCE
+    turn = np.array([[np.cos(0.785), -np.sin(0.785)], [np.sin(0.785), np.cos(0.785)]])
+    square = np.array([[0.0, 0.0], [0.093, 0.0], [0.093, 0.093], [0.0, 0.093]]) @ turn.T
+    assert abs(min_width(square) - 0.093) < 1e-12  # the side, not the 10 cm + diagonal
+    assert min_width(np.zeros((4, 2))) == 0.0  # degenerate
+
+
 def test_top_modes_put_the_palm_above_the_top():
     obj, _, target, features = _view("pitcher", 0.3)
     side = np.array([1.0, 0.0, 0.0])
     top = obj.rest_height + obj.mesh.bounds[1, 2]  # the mesh's top in the world (origin at its base)
     for p, R, g in top_modes(target, side, palm_x=0.01):
         np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) > 0.0
         np.testing.assert_allclose(R[:, 0], [0.0, 0.0, -1.0], atol=1e-12)  # the palm faces down
         centre = p + R @ g
         assert abs(centre[2] - (top - TOP_DEPTH)) < TOP_TOLERANCE
         assert np.linalg.norm(centre[:2] - target.center[:2]) < 0.5 * min(obj.mesh.extents[:2])
     modes = nominal_modes(features, target, default_base_pose()[:3, 3], 0.01)
     assert len(modes) > NUM_TOP_MODES
-    np.testing.assert_allclose(modes[-1][1][:, 0], [0.0, 0.0, -1.0], atol=1e-12)
+    for _, R, _ in modes[-NUM_TOP_MODES:]:  # the top modes come last (the planner's gate relies on it)
+        np.testing.assert_allclose(R[:, 0], [0.0, 0.0, -1.0], atol=1e-12)
+    assert all(R[2, 0] > STRAIGHT_DOWN for _, R, _ in modes[:-NUM_TOP_MODES])
 
 
 def test_a_jug_is_grasped_from_above():
@@ -68,3 +89,9 @@ def test_a_jug_is_grasped_from_above():
     assert plan.force_closure[plan.top3_index[plan.best]]
     palm_normal = np.asarray(rotvec_to_mat(plan.action[3:6]))[:, 0]
     assert palm_normal[2] < FROM_ABOVE
+
+
+def test_a_narrow_upright_target_is_not_searched_from_the_top():
+    obj, obs, _, _ = _view("pringles_can")
+    plan = plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu, config=CONFIG)
+    assert np.asarray(rotvec_to_mat(plan.nominal[3:6]))[2, 0] > STRAIGHT_DOWN  # D is not a top mode
