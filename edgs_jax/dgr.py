@@ -5,6 +5,11 @@
   (the wrist backed off ``pregrasp_distance`` along minus the palm normal) and
   its grasp pose (closed-form IK, joint limits). The filter runs on every
   ranked candidate before the top 3 are taken, so the top 3 are reachable.
+- Arm clearance from the neighbours: at the pre-grasp and grasp joints (the
+  IK branches the motion takes), the arm's links (not the hand, which the
+  closing checks) against the other objects' cloud; candidates closer than
+  ``ARM_CLUTTER_MARGIN`` rank after the clear ones (STOMP checks only the
+  transfer, and the final approach runs beside the neighbours).
 - Motion: STOMP from the current joints to each top-3 pre-grasp (the arm and
   hand against the table and the whole scene cloud, the target included:
   the pre-grasp stands clear of it), then a straight joint-space approach to
@@ -26,7 +31,7 @@ import numpy as np
 
 from edgs_jax.perception.cloud import points_above_table, voxel_thin
 from edgs_jax.arm_model import ur5_capsules
-from edgs_kernels.arm_collision import capsules_world, table_clearance
+from edgs_kernels.arm_collision import arm_clearance, capsules_world, table_clearance
 from edgs_kernels.rotations import pose_to_mat, rotvec_to_mat, rotvec_to_quat
 from edgs_kernels.stomp import StompConfig, StompScene, motion_cost, stomp_plan_goals
 from edgs_kernels.ur5 import ur5_fk, ur5_fk_frames, ur5_ik
@@ -37,6 +42,9 @@ OBSTACLE_VOXEL = 0.03  # m, thinning of the scene cloud
 HOME_FLANGE = (0.0, 0.0, 0.45)  # m above the table centre, fingers down: the default start
 APPROACH_STEPS = 10  # waypoints of the final approach from pre-grasp to grasp
 ARM_TABLE_MARGIN = 0.01  # m an IK branch's arm links must keep above the table
+ARM_CLUTTER_MARGIN = 0.01  # m the arm's links keep from the neighbours at the pre-grasp and the grasp
+CLUTTER_POINTS = 256  # fixed size of the neighbours' cloud the arm is checked against (one compile)
+CLUTTER_VOXEL = 0.015  # m, its thinning
 
 
 def world_to_base(T_world_base, T_world_x: jnp.ndarray) -> jnp.ndarray:
@@ -80,11 +88,18 @@ def scene_obstacles(depth, K, T_world_camera) -> tuple[np.ndarray, np.ndarray]:
     which stands clear of the target, and the arm must not sweep through the
     target on the way (the final straight approach is planned by DGCG).
     """
-    pts = points_above_table(depth, K, T_world_camera, OBSTACLE_MIN_HEIGHT)
-    pts = pts[voxel_thin(pts, OBSTACLE_VOXEL, OBSTACLE_POINTS)]
-    out = np.zeros((OBSTACLE_POINTS, 3))
+    return padded_cloud(points_above_table(depth, K, T_world_camera, OBSTACLE_MIN_HEIGHT), OBSTACLE_VOXEL,
+                        OBSTACLE_POINTS)
+
+
+def padded_cloud(points: np.ndarray, voxel: float, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """(points (size, 3), valid (size,)): ``points`` (n, 3) thinned to ``voxel`` m cells, at most
+    ``size`` kept, zero-padded to a fixed shape."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    pts = points[voxel_thin(points, voxel, size)] if len(points) else points
+    out = np.zeros((size, 3))
     out[: len(pts)] = pts
-    return out, np.arange(OBSTACLE_POINTS) < len(pts)
+    return out, np.arange(size) < len(pts)
 
 
 def pregrasp_actions(actions: jnp.ndarray, distance: float) -> jnp.ndarray:
@@ -128,6 +143,32 @@ def reachable(actions: jnp.ndarray, T_world_base, distance: float) -> jnp.ndarra
     return ok_pre & ok_grasp
 
 
+def grasp_joints(actions: jnp.ndarray, q_current: jnp.ndarray, T_world_base, distance: float):
+    """(q_pre (N, 6), q_grasp (N, 6), ok (N,)): the IK branches the motion takes (pre-grasp
+    nearest q_current, grasp nearest the pre-grasp), arm above the table; ok where both exist."""
+    q_current = jnp.asarray(q_current, actions.dtype)
+    T_pre = world_to_base(T_world_base, jax.vmap(action_pose)(pregrasp_actions(actions, distance)))
+    T_grasp = world_to_base(T_world_base, jax.vmap(action_pose)(actions))
+    q_pre, ok_pre = jax.vmap(lambda T: ik_clear(T, q_current, T_world_base))(T_pre)
+    q_grasp, ok_grasp = jax.vmap(lambda T, q: ik_clear(T, q, T_world_base))(T_grasp, q_pre)
+    return q_pre, q_grasp, ok_pre & ok_grasp
+
+
+def reach_and_arm_clearance(actions, q_current, T_world_base, distance: float, points, points_valid):
+    """(ok (N,) bool, clearance (N,) m): ``reachable`` for actions (N, 12), and the least clearance
+    of the arm's links (no hand) at the pre-grasp and grasp joints to ``points`` (P, 3) world where
+    ``points_valid`` (P,) (``NO_POINT_CLEARANCE`` where none is valid)."""
+    q_pre, q_grasp, ok = grasp_joints(actions, q_current, T_world_base, distance)
+    capsules = ur5_capsules(with_hand=False)
+    T = jnp.asarray(T_world_base, actions.dtype)
+    pts, valid = jnp.asarray(points, actions.dtype), jnp.asarray(points_valid)
+
+    def clearance(q):
+        return jnp.min(arm_clearance(q, T, pts, valid, capsules)[1])
+
+    return ok, jnp.minimum(jax.vmap(clearance)(q_pre), jax.vmap(clearance)(q_grasp))
+
+
 class Motions(NamedTuple):
     """Motion plans of G candidates.
 
@@ -150,10 +191,7 @@ def plan_motions(actions, q_current, T_world_base, obstacles, obstacles_valid, k
     """IK + STOMP + approach for actions (G, 12) from q_current (6,); jit with ``stomp`` static."""
     dtype = actions.dtype
     q_current = jnp.asarray(q_current, dtype)
-    T_pre = world_to_base(T_world_base, jax.vmap(action_pose)(pregrasp_actions(actions, distance)))
-    T_grasp = world_to_base(T_world_base, jax.vmap(action_pose)(actions))
-    q_pre, ok_pre = jax.vmap(lambda T: ik_clear(T, q_current, T_world_base))(T_pre)
-    q_grasp, ok_grasp = jax.vmap(lambda T, q: ik_clear(T, q, T_world_base))(T_grasp, q_pre)
+    q_pre, q_grasp, ok = grasp_joints(actions, q_current, T_world_base, distance)
     scene = StompScene(jnp.asarray(T_world_base, dtype), jnp.asarray(obstacles, dtype), jnp.asarray(obstacles_valid))
     capsules = ur5_capsules(with_hand=True)
     plans = stomp_plan_goals(q_current, q_pre, key, scene, capsules, stomp, sequential=True)
@@ -161,7 +199,7 @@ def plan_motions(actions, q_current, T_world_base, obstacles, obstacles_valid, k
     approach = q_pre[:, None, :] + s[None, :, None] * (q_grasp - q_pre)[:, None, :]  # (G, A, 6)
     traj = jnp.concatenate([plans.trajectory, approach], axis=1)
     cost = jax.vmap(motion_cost)(traj)
-    return Motions(traj, stomp.num_timesteps, ok_pre & ok_grasp, plans.collision_free,
+    return Motions(traj, stomp.num_timesteps, ok, plans.collision_free,
                    plans.costs.min_clearance, cost)
 
 

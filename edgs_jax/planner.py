@@ -7,7 +7,8 @@ The stages, as in the paper and ``design.md``; each is one call and timed:
     nominal    = nominal_pose(features, target)                 # pinch axis D aligned with V
     affordance = K_o of D (close the fingers at D, score)       # covariance ~ I / K_o
     candidates = sample N poses ~ N(D, Σ/K_o), close, score     # 12-D actions, epsilon, force closure
-    ranked     = feasible force closure, by epsilon, reachable  # (optionally verified in simulation)
+    ranked     = feasible force closure, by epsilon, reachable  # arm clear of the neighbours first
+                                                                # (optionally verified in simulation)
     motions    = IK + STOMP for the top 3                       # motion cost sqrt(sum |dq|^2)
     best       = argmin motion cost                             # A_best
 
@@ -32,11 +33,15 @@ from edgs_jax import robots
 from edgs_jax.arm_model import wrist_points
 from edgs_jax.dgcg import NUM_TOP_MODES, Target, clutter_points, nominal_modes, prepare_target, wide_upright
 from edgs_jax.dgr import (
+    ARM_CLUTTER_MARGIN,
+    CLUTTER_POINTS,
+    CLUTTER_VOXEL,
     Motions,
     choose_best,
     home_configuration,
+    padded_cloud,
     plan_motions,
-    reachable,
+    reach_and_arm_clearance,
     scene_obstacles,
 )
 from edgs_jax.errors import InputError, NoGraspError, UnreachableError
@@ -233,7 +238,7 @@ def _motions_fn(distance: float, stomp: StompConfig):
     return jax.jit(functools.partial(plan_motions, distance=distance, stomp=stomp))
 
 
-_reachable = jax.jit(reachable, static_argnums=2)
+_reach_and_arm_clearance = jax.jit(reach_and_arm_clearance, static_argnums=3)
 
 
 def _palm_x() -> float:
@@ -417,10 +422,14 @@ def plan_grasp(
             f"no force-closure candidate among {len(epsilon)} ({int(feasible.sum())} feasible, "
             f"{int(blocked.sum())} more blocked by neighbouring objects); "
             f"best epsilon {best:.4g} (mu = {mu})", best_epsilon=best)
-    # Reachability of every candidate (a fixed shape: one compile), then the ranked reachable ones.
-    reach = np.asarray(_reachable(batch.action, jnp.asarray(T_world_base, f32), config.pregrasp_distance))
+    # Reachability of every candidate and the arm's clearance from the neighbours (fixed shapes: one
+    # compile), then the ranked reachable ones, those whose arm keeps clear of the neighbours first.
+    reach, arm_clear = (np.asarray(a) for a in _reach_and_arm_clearance(
+        batch.action, jnp.asarray(q_current, f32), jnp.asarray(T_world_base, f32), config.pregrasp_distance,
+        *padded_cloud(clutter, CLUTTER_VOXEL, CLUTTER_POINTS)))
     order = np.argsort(-np.where(fc, epsilon, -np.inf), kind="stable")[: int(fc.sum())]
     order = order[reach[order]]
+    order = np.concatenate([order[arm_clear[order] >= ARM_CLUTTER_MARGIN], order[arm_clear[order] < ARM_CLUTTER_MARGIN]])
     if len(order) == 0:
         raise UnreachableError(
             f"none of the {int(fc.sum())} force-closure candidates is reachable by the UR5 from its base at "

@@ -5,6 +5,7 @@ reach and clearance are checked with MuJoCo C (mj_kinematics of our UR5 MJCF
 at the planned joints), independently of the JAX kernels that planned them.
 """
 
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
@@ -140,3 +141,30 @@ def test_target_out_of_reach_says_so(mug_view):
     with pytest.raises(UnreachableError, match="reachable"):
         plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu,
                    T_world_base=far_base, q_current=np.zeros(6), config=CONFIG)
+
+
+def test_an_arm_that_would_touch_a_neighbour_ranks_after_clear_ones(mug_view):
+    from edgs_jax.dgr import ARM_CLUTTER_MARGIN, grasp_joints, padded_cloud, reach_and_arm_clearance
+    from edgs_kernels.ur5 import ur5_fk_frames
+
+    obj, obs = mug_view
+    T_world_base = default_base_pose()
+    first = plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu, config=CONFIG)
+    # A neighbour where the chosen grasp's forearm ends (frame 3 of the UR5 at the grasp joints): out of
+    # reach of the hand's own clearance check, so only the arm's ranking can avoid it.
+    _, q_grasp, ok = grasp_joints(jnp.asarray(first.action[None]), first.q_current, T_world_base,
+                                  CONFIG.pregrasp_distance)
+    assert bool(ok[0])
+    forearm_end = T_world_base @ np.asarray(ur5_fk_frames(q_grasp[0]))[3]
+    rng = np.random.default_rng(0)
+    neighbour = forearm_end[:3, 3] + rng.normal(scale=0.01, size=(40, 3))
+
+    def arm_clearance(action):
+        pts, valid = padded_cloud(neighbour, 0.015, 256)
+        return float(reach_and_arm_clearance(jnp.asarray(action[None]), first.q_current, T_world_base, CONFIG.pregrasp_distance,
+                                             pts, valid)[1][0])
+
+    assert arm_clearance(first.action) < 0.0  # the arm capsules (checked against MuJoCo in test_arm_model) cross it
+    plan = plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu, config=CONFIG,
+                      clutter=neighbour)
+    assert arm_clearance(plan.action) >= ARM_CLUTTER_MARGIN
