@@ -7,9 +7,10 @@
   ranked candidate before the top 3 are taken, so the top 3 are reachable.
 - Arm clearance from the neighbours: at the pre-grasp and grasp joints (the
   IK branches the motion takes), the arm's links (not the hand, which the
-  closing checks) against the other objects' cloud; candidates closer than
-  ``ARM_CLUTTER_MARGIN`` rank after the clear ones (STOMP checks only the
-  transfer, and the final approach runs beside the neighbours).
+  closing checks) against the other objects' cloud, for the best
+  ``ARM_CHECKED`` reachable candidates; those closer than
+  ``ARM_CLUTTER_MARGIN`` rank last (STOMP checks only the transfer, and the
+  final approach runs beside the neighbours).
 - Motion: STOMP from the current joints to each top-3 pre-grasp (the arm and
   hand against the table and the whole scene cloud, the target included:
   the pre-grasp stands clear of it), then a straight joint-space approach to
@@ -43,6 +44,7 @@ HOME_FLANGE = (0.0, 0.0, 0.45)  # m above the table centre, fingers down: the de
 APPROACH_STEPS = 10  # waypoints of the final approach from pre-grasp to grasp
 ARM_TABLE_MARGIN = 0.01  # m an IK branch's arm links must keep above the table
 ARM_CLUTTER_MARGIN = 0.01  # m the arm's links keep from the neighbours at the pre-grasp and the grasp
+ARM_CHECKED = 64  # ranked candidates whose arm is checked against the neighbours (a fixed shape)
 CLUTTER_POINTS = 256  # fixed size of the neighbours' cloud the arm is checked against (one compile)
 CLUTTER_VOXEL = 0.015  # m, its thinning
 
@@ -154,11 +156,11 @@ def grasp_joints(actions: jnp.ndarray, q_current: jnp.ndarray, T_world_base, dis
     return q_pre, q_grasp, ok_pre & ok_grasp
 
 
-def reach_and_arm_clearance(actions, q_current, T_world_base, distance: float, points, points_valid):
-    """(ok (N,) bool, clearance (N,) m): ``reachable`` for actions (N, 12), and the least clearance
-    of the arm's links (no hand) at the pre-grasp and grasp joints to ``points`` (P, 3) world where
-    ``points_valid`` (P,) (``NO_POINT_CLEARANCE`` where none is valid)."""
-    q_pre, q_grasp, ok = grasp_joints(actions, q_current, T_world_base, distance)
+def arm_clutter_clearance(actions, q_current, T_world_base, distance: float, points, points_valid):
+    """(N,) m: the least clearance of the arm's links (no hand) at the pre-grasp and grasp joints
+    of actions (N, 12) (``grasp_joints``) to ``points`` (P, 3) world where ``points_valid`` (P,)
+    (``NO_POINT_CLEARANCE`` where none is valid)."""
+    q_pre, q_grasp, _ = grasp_joints(actions, q_current, T_world_base, distance)
     capsules = ur5_capsules(with_hand=False)
     T = jnp.asarray(T_world_base, actions.dtype)
     pts, valid = jnp.asarray(points, actions.dtype), jnp.asarray(points_valid)
@@ -166,7 +168,7 @@ def reach_and_arm_clearance(actions, q_current, T_world_base, distance: float, p
     def clearance(q):
         return jnp.min(arm_clearance(q, T, pts, valid, capsules)[1])
 
-    return ok, jnp.minimum(jax.vmap(clearance)(q_pre), jax.vmap(clearance)(q_grasp))
+    return jnp.minimum(jax.vmap(clearance)(q_pre), jax.vmap(clearance)(q_grasp))
 
 
 class Motions(NamedTuple):

@@ -14,7 +14,8 @@ The stages, as in the paper and ``design.md``; each is one call and timed:
 
 Shapes are static for a given ``PlannerConfig``: one compile serves every
 object and request (the field has a fixed node count, the obstacle cloud a
-fixed size). The persistent compilation cache keeps the compiled programs
+fixed size), except that the nominal-pose search of a wide upright target
+(``dgcg.wide_upright``) has two more modes: a second compile of that stage. The persistent compilation cache keeps the compiled programs
 across processes.
 """
 
@@ -33,6 +34,7 @@ from edgs_jax import robots
 from edgs_jax.arm_model import wrist_points
 from edgs_jax.dgcg import NUM_TOP_MODES, Target, clutter_points, nominal_modes, prepare_target, wide_upright
 from edgs_jax.dgr import (
+    ARM_CHECKED,
     ARM_CLUTTER_MARGIN,
     CLUTTER_POINTS,
     CLUTTER_VOXEL,
@@ -40,8 +42,9 @@ from edgs_jax.dgr import (
     choose_best,
     home_configuration,
     padded_cloud,
+    arm_clutter_clearance,
     plan_motions,
-    reach_and_arm_clearance,
+    reachable,
     scene_obstacles,
 )
 from edgs_jax.errors import InputError, NoGraspError, UnreachableError
@@ -238,7 +241,8 @@ def _motions_fn(distance: float, stomp: StompConfig):
     return jax.jit(functools.partial(plan_motions, distance=distance, stomp=stomp))
 
 
-_reach_and_arm_clearance = jax.jit(reach_and_arm_clearance, static_argnums=3)
+_reachable = jax.jit(reachable, static_argnums=2)
+_arm_clutter_clearance = jax.jit(arm_clutter_clearance, static_argnums=3)
 
 
 def _palm_x() -> float:
@@ -377,6 +381,8 @@ def plan_grasp(
     common = (jnp.asarray(mu, f32), jnp.asarray(target.center, f32), jnp.asarray(target.torque_scale, f32))
     limits = (jnp.asarray(config.max_penetration, f32), jnp.asarray(config.torsion, f32),
               jnp.asarray(config.approach_travel, f32), jnp.asarray(config.approach_standoff, f32))
+    if not wide_upright(features, target):  # the top modes are searched only for wide upright targets
+        modes = modes[:-NUM_TOP_MODES]
     grid, h_grid, pivots = _nominal_grid(modes)
     at_grid = evaluate(target.field, jnp.asarray(grid, f32), jnp.asarray(h_grid, f32), *common, *limits)
     at_grid = _with_clearance(at_grid, _clear(clearance(cfield, at_grid.action, approach), config))
@@ -385,9 +391,7 @@ def plan_grasp(
     # Sampling about the best nominal pose D; where it yields no force closure, about the best pose
     # of the next (mode, pinch direction) group, up to ``nominal_tries`` (same shapes: no recompile).
     group = np.arange(len(grid)) // _GROUP_ROWS
-    # The top modes' rows are always evaluated (one grid shape) and searched only for wide upright targets.
-    seen = set() if wide_upright(features, target) else set(range(2 * (len(modes) - NUM_TOP_MODES), group[-1] + 1))
-    order_d = []
+    order_d, seen = [], set()
     for i in np.argsort(-_grid_score(at_grid), kind="stable"):
         if group[i] not in seen:
             seen.add(group[i])
@@ -422,18 +426,22 @@ def plan_grasp(
             f"no force-closure candidate among {len(epsilon)} ({int(feasible.sum())} feasible, "
             f"{int(blocked.sum())} more blocked by neighbouring objects); "
             f"best epsilon {best:.4g} (mu = {mu})", best_epsilon=best)
-    # Reachability of every candidate and the arm's clearance from the neighbours (fixed shapes: one
-    # compile), then the ranked reachable ones, those whose arm keeps clear of the neighbours first.
-    reach, arm_clear = (np.asarray(a) for a in _reach_and_arm_clearance(
-        batch.action, jnp.asarray(q_current, f32), jnp.asarray(T_world_base, f32), config.pregrasp_distance,
-        *padded_cloud(clutter, CLUTTER_VOXEL, CLUTTER_POINTS)))
+    # Reachability of every candidate (a fixed shape: one compile), then the ranked reachable ones.
+    reach = np.asarray(_reachable(batch.action, jnp.asarray(T_world_base, f32), config.pregrasp_distance))
     order = np.argsort(-np.where(fc, epsilon, -np.inf), kind="stable")[: int(fc.sum())]
     order = order[reach[order]]
-    order = np.concatenate([order[arm_clear[order] >= ARM_CLUTTER_MARGIN], order[arm_clear[order] < ARM_CLUTTER_MARGIN]])
     if len(order) == 0:
         raise UnreachableError(
             f"none of the {int(fc.sum())} force-closure candidates is reachable by the UR5 from its base at "
             f"{np.round(T_world_base[:3, 3], 3).tolist()} (target centre {np.round(target.center, 3).tolist()})")
+    # The best ARM_CHECKED (padded: a fixed shape) whose arm comes near a neighbour go last.
+    head = order[:ARM_CHECKED]
+    arm_clear = np.asarray(_arm_clutter_clearance(
+        jnp.asarray(actions[np.resize(head, ARM_CHECKED)], f32), jnp.asarray(q_current, f32),
+        jnp.asarray(T_world_base, f32), config.pregrasp_distance,
+        *padded_cloud(clutter, CLUTTER_VOXEL, CLUTTER_POINTS)))[: len(head)]
+    blocked_arm = arm_clear < ARM_CLUTTER_MARGIN
+    order = np.concatenate([head[~blocked_arm], order[ARM_CHECKED:], head[blocked_arm]])
     verified = None
     if verifier is not None and config.verify_top > 0:
         checked = order[: config.verify_top]

@@ -144,7 +144,7 @@ def test_target_out_of_reach_says_so(mug_view):
 
 
 def test_an_arm_that_would_touch_a_neighbour_ranks_after_clear_ones(mug_view):
-    from edgs_jax.dgr import ARM_CLUTTER_MARGIN, grasp_joints, padded_cloud, reach_and_arm_clearance
+    from edgs_jax.dgr import ARM_CLUTTER_MARGIN, arm_clutter_clearance, grasp_joints, padded_cloud
     from edgs_kernels.ur5 import ur5_fk_frames
 
     obj, obs = mug_view
@@ -161,8 +161,8 @@ def test_an_arm_that_would_touch_a_neighbour_ranks_after_clear_ones(mug_view):
 
     def arm_clearance(action):
         pts, valid = padded_cloud(neighbour, 0.015, 256)
-        return float(reach_and_arm_clearance(jnp.asarray(action[None]), first.q_current, T_world_base, CONFIG.pregrasp_distance,
-                                             pts, valid)[1][0])
+        return float(arm_clutter_clearance(jnp.asarray(action[None]), first.q_current, T_world_base,
+                                           CONFIG.pregrasp_distance, pts, valid)[0])
 
     assert arm_clearance(first.action) < 0.0  # the arm capsules (checked against MuJoCo in test_arm_model) cross it
     plan = plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu, config=CONFIG,
