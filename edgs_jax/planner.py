@@ -15,8 +15,9 @@ The stages, as in the paper and ``design.md``; each is one call and timed:
 Shapes are static for a given ``PlannerConfig``: one compile serves every
 object and request (the field has a fixed node count, the obstacle cloud a
 fixed size), except that the nominal-pose search of a wide upright target
-(``dgcg.wide_upright``) has two more modes: a second compile of that stage. The persistent compilation cache keeps the compiled programs
-across processes.
+(``dgcg.wide_upright``) has two more modes: a second compile of that stage.
+The persistent compilation cache keeps the compiled programs across
+processes.
 """
 
 from __future__ import annotations
@@ -39,10 +40,10 @@ from edgs_jax.dgr import (
     CLUTTER_POINTS,
     CLUTTER_VOXEL,
     Motions,
+    arm_clutter_clearance,
     choose_best,
     home_configuration,
     padded_cloud,
-    arm_clutter_clearance,
     plan_motions,
     reachable,
     scene_obstacles,
