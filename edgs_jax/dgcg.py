@@ -60,8 +60,9 @@ MAX_HALF_WIDTH = 0.04  # m, the widest half width the open hand encloses (palm t
 TOP_DEPTH = 0.03  # m, the top modes' grasp centre below the target's highest point
 TOP_BAND = 0.006  # m: target points this close to the highest point form its top
 # The top modes are searched for an upright target (V within 30 degrees of vertical) whose least
-# horizontal width (the solid's) is at least the open hand's 2 x MAX_HALF_WIDTH plus 2 cm. Measured (single object, 88 trials): searched for every object, the
-# top modes win on boxes and bottles too and lose there (48.9% overall against 51.1%).
+# horizontal width (the solid's) is at least the open hand's 2 x MAX_HALF_WIDTH plus 2 cm.
+# Measured (single object, 88 trials): searched for every object, the top modes win on boxes and
+# bottles too and lose there (48.9% overall against 51.1%).
 UPRIGHT_COS = 0.866
 TOP_MIN_WIDTH = 2 * MAX_HALF_WIDTH + 0.02
 NUM_TOP_MODES = 2
@@ -221,8 +222,8 @@ def nominal_modes(features: ObjectFeatures, target: Target, base_position: np.nd
     (knuckle row along V) and its roll by 90 degrees (knuckle row across V).
     The grasp point ``g = (palm_x + r, 0, GRASP_Z)`` in the hand frame meets
     the grasp centre, ``r`` the depth of the object's seen face in front of
-    it along the palm normal (capped by the hand's opening). The last
-    ``NUM_TOP_MODES`` are :func:`top_modes` (searched where :func:`wide_upright`).
+    it along the palm normal (capped by the hand's opening). For a wide upright
+    target (:func:`wide_upright`) the last ``NUM_TOP_MODES`` are :func:`top_modes`.
     """
     v = np.asarray(features.feature_axis, dtype=float)
     c = grasp_center(features, target)
@@ -238,7 +239,7 @@ def nominal_modes(features: ObjectFeatures, target: Target, base_position: np.nd
             near = (c - target.points) @ R[:, 0]
             g = np.array([palm_x + float(np.clip(near.max(), 0.0, MAX_HALF_WIDTH)), 0.0, GRASP_Z])
             modes.append((c - R @ g, R, g))
-    return modes + top_modes(target, side, palm_x)
+    return modes + top_modes(target, side, palm_x) if wide_upright(features, target) else modes
 
 
 def top_modes(target: Target, side: np.ndarray, palm_x: float):

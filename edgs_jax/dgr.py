@@ -136,13 +136,9 @@ def ik_clear(T_base_flange: jnp.ndarray, q_ref: jnp.ndarray, T_world_base) -> tu
 
 
 def reachable(actions: jnp.ndarray, T_world_base, distance: float) -> jnp.ndarray:
-    """(N,) bool: the UR5 reaches the pre-grasp and the grasp pose with its arm above the table."""
-    poses = world_to_base(T_world_base, jax.vmap(action_pose)(actions))
-    pre = world_to_base(T_world_base, jax.vmap(action_pose)(pregrasp_actions(actions, distance)))
-    zero = jnp.zeros(6, actions.dtype)
-    q_pre, ok_pre = jax.vmap(lambda T: ik_clear(T, zero, T_world_base))(pre)
-    _, ok_grasp = jax.vmap(lambda T, q: ik_clear(T, q, T_world_base))(poses, q_pre)
-    return ok_pre & ok_grasp
+    """(N,) bool: the UR5 reaches the pre-grasp and the grasp pose with its arm above the table
+    (``grasp_joints`` from the zero configuration)."""
+    return grasp_joints(actions, jnp.zeros(6, actions.dtype), T_world_base, distance)[2]
 
 
 def grasp_joints(actions: jnp.ndarray, q_current: jnp.ndarray, T_world_base, distance: float):

@@ -9,7 +9,7 @@ devices; ``shard_batch`` splits a batch's leading axis across them
     from edgs_jax import parallel
     parallel.use_cpu_cores()          # before JAX's first computation
     fk = parallel.shard_batch(lambda q: kernels.forward_kinematics_batch(hand, q, chunk=512))
-    qpos = jax.device_put(qpos, parallel.batch_sharding())   # optional: split once
+    qpos = parallel.place_batch(qpos)   # optional: split once
     xpos, xquat = fk(qpos)            # qpos (n, nq) -> (n, nbody, 3), (n, nbody, 4)
 
 Measured (``experiments/bench_fk.py``, 2-core CPU, hand FK at 65,536):
@@ -66,6 +66,16 @@ def batch_sharding(devices=None) -> NamedSharding:
     """
     devices = list(devices) if devices is not None else jax.devices("cpu")
     return NamedSharding(Mesh(np.array(devices), ("batch",)), P("batch"))
+
+
+def place_batch(x, devices=None):
+    """``x`` (n, ...) placed with ``batch_sharding(devices)`` when n divides by the device count
+    (repeated ``shard_batch`` calls on it then skip the split), else ``x`` unchanged."""
+    devices = list(devices) if devices is not None else jax.devices("cpu")
+    x = jnp.asarray(x)
+    if len(devices) > 1 and x.shape[0] % len(devices) == 0:
+        return jax.device_put(x, batch_sharding(devices))
+    return x
 
 
 def shard_batch(fn: Callable, in_axes=0, devices=None) -> Callable:

@@ -33,7 +33,7 @@ import numpy as np
 
 from edgs_jax import robots
 from edgs_jax.arm_model import wrist_points
-from edgs_jax.dgcg import NUM_TOP_MODES, Target, clutter_points, nominal_modes, prepare_target, wide_upright
+from edgs_jax.dgcg import Target, clutter_points, nominal_modes, prepare_target
 from edgs_jax.dgr import (
     ARM_CHECKED,
     ARM_CLUTTER_MARGIN,
@@ -382,8 +382,6 @@ def plan_grasp(
     common = (jnp.asarray(mu, f32), jnp.asarray(target.center, f32), jnp.asarray(target.torque_scale, f32))
     limits = (jnp.asarray(config.max_penetration, f32), jnp.asarray(config.torsion, f32),
               jnp.asarray(config.approach_travel, f32), jnp.asarray(config.approach_standoff, f32))
-    if not wide_upright(features, target):  # the top modes are searched only for wide upright targets
-        modes = modes[:-NUM_TOP_MODES]
     grid, h_grid, pivots = _nominal_grid(modes)
     at_grid = evaluate(target.field, jnp.asarray(grid, f32), jnp.asarray(h_grid, f32), *common, *limits)
     at_grid = _with_clearance(at_grid, _clear(clearance(cfield, at_grid.action, approach), config))

@@ -75,9 +75,7 @@ def _best_rate(fn, n_configs: int, min_time: float, rounds: int) -> float:
 def _ours(hand, qpos: np.ndarray, min_time: float, rounds: int) -> dict:
     q = jnp.asarray(qpos, jnp.float32)
     out = {}
-    n_dev = len(jax.devices("cpu"))
-    # The sharded variant gets the batch placed across the devices once, as a user places theirs.
-    q_split = jax.device_put(q, parallel.batch_sharding()) if len(qpos) % n_dev == 0 else q
+    q_split = parallel.place_batch(q)  # the sharded variant's batch placed across the devices once, as a user's
     variants = {
         "ours_vmap": (jax.jit(jax.vmap(K.forward_kinematics, in_axes=(None, 0))), q),
         "ours_chunked": (jax.jit(K.forward_kinematics_batch), q),

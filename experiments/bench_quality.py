@@ -45,9 +45,7 @@ def _wrenches(n: int, seed: int) -> np.ndarray:
 def _time_ours(w: np.ndarray, dtype, budget: int) -> dict:
     kernel = jax.vmap(lambda x: quality.grasp_quality(x, budget=budget))
     fn = parallel.shard_batch(kernel)  # one shard of the batch per CPU device (plain jit on one)
-    x = jnp.asarray(w, dtype)
-    if len(jax.devices("cpu")) > 1 and len(w) % len(jax.devices("cpu")) == 0:
-        x = jax.device_put(x, parallel.batch_sharding())  # placed once
+    x = parallel.place_batch(jnp.asarray(w, dtype))  # placed once
     t0 = time.perf_counter()
     eps, fc = jax.block_until_ready(fn(x))
     first = time.perf_counter() - t0

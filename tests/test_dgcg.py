@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from edgs_jax import objects
+from edgs_jax.demo import upright
 from edgs_jax.dgcg import (NUM_TOP_MODES, TOP_DEPTH, TOP_MIN_WIDTH, min_width, nominal_modes, prepare_target,
                            top_modes, wide_upright)
 from edgs_jax.features import extract_features
 from edgs_jax.planner import PlannerConfig, default_base_pose, plan_grasp
-from edgs_jax.scene import ObjectPlacement, Scene, render_observation, settle_scene
+from edgs_jax.scene import Scene, render_observation, settle_scene
 from edgs_kernels.rotations import rotvec_to_mat
 from edgs_kernels.stomp import StompConfig
 
@@ -26,10 +27,7 @@ WIDTH_TOLERANCE = 1e-4  # m, min_width vs a dense scan of directions
 
 def _view(name, yaw=0.0):
     obj = objects.get(name)
-    half = yaw / 2
-    quat = (np.cos(half), 0.0, 0.0, np.sin(half))
-    scene = settle_scene(Scene(objects=(ObjectPlacement(name, pos=(0.05, 0.0, obj.rest_height + 0.002), quat=quat),)))
-    obs = render_observation(scene)
+    obs = render_observation(settle_scene(Scene(objects=(upright(name, 0.05, 0.0, yaw),))))
     target = prepare_target(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
     features = extract_features(target.mask, target.depth, obs.K, obs.T_world_camera, points=target.solid)
     return obj, obs, target, features
@@ -78,7 +76,7 @@ def test_top_modes_put_the_palm_above_the_top():
         assert np.linalg.norm(centre[:2] - target.center[:2]) < 0.5 * min(obj.mesh.extents[:2])
     modes = nominal_modes(features, target, default_base_pose()[:3, 3], 0.01)
     assert len(modes) > NUM_TOP_MODES
-    for _, R, _ in modes[-NUM_TOP_MODES:]:  # the top modes come last (the planner's gate relies on it)
+    for _, R, _ in modes[-NUM_TOP_MODES:]:  # the top modes come last
         np.testing.assert_allclose(R[:, 0], [0.0, 0.0, -1.0], atol=1e-12)
     assert all(R[2, 0] > STRAIGHT_DOWN for _, R, _ in modes[:-NUM_TOP_MODES])
 

@@ -45,7 +45,7 @@ def test_shard_batch_on_two_devices_pads_and_cuts():
         assert xpos.shape == (7, hand.nbody, 3), xpos.shape
         assert len(xpos.sharding.device_set) == 2, xpos.sharding
         ref_pos, ref_quat = jax.jit(K.forward_kinematics_batch, static_argnames="chunk")(hand, q, chunk=2)
-        placed = jax.device_put(q[:6], parallel.batch_sharding())  # split once: the same rows come back
+        placed = parallel.place_batch(q[:6])  # split once: the same rows come back
         assert len(placed.sharding.device_set) == 2
         again, _ = fk(placed)
         assert np.abs(np.asarray(again) - np.asarray(ref_pos)[:6]).max() == 0.0

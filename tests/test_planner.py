@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 
 from edgs_jax import objects, robots
+from edgs_jax.dgr import ARM_CLUTTER_MARGIN, arm_clutter_clearance, grasp_joints, padded_cloud
 from edgs_jax.errors import InputError, NoGraspError, UnreachableError
 from edgs_jax.planner import PlannerConfig, default_base_pose, plan_grasp
 from edgs_jax.scene import ObjectPlacement, Scene, render_observation, settle_scene
 from edgs_kernels.stomp import StompConfig
+from edgs_kernels.ur5 import ur5_fk_frames
 
 # Small sizes so the suite stays fast; the planner's defaults are larger.
 CONFIG = PlannerConfig(num_candidates=1024, stomp=StompConfig(num_iterations=12, num_rollouts=8))
@@ -144,9 +146,6 @@ def test_target_out_of_reach_says_so(mug_view):
 
 
 def test_an_arm_that_would_touch_a_neighbour_ranks_after_clear_ones(mug_view):
-    from edgs_jax.dgr import ARM_CLUTTER_MARGIN, arm_clutter_clearance, grasp_joints, padded_cloud
-    from edgs_kernels.ur5 import ur5_fk_frames
-
     obj, obs = mug_view
     T_world_base = default_base_pose()
     first = plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu, config=CONFIG)
