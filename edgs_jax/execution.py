@@ -34,7 +34,7 @@ TRANSFER_TIME = 2.0  # s, shortest transfer to the pre-grasp
 Progress = Callable[[str, str], None]  # progress(stage, text)
 
 __all__ = ["PALM_BOX", "MAX_JOINT_SPEED", "APPROACH_TIME", "TRANSFER_TIME", "sim_envelope", "make_sim_robot",
-           "time_path", "SimTrace", "execute_in_sim", "RobotExecution", "execute_on_robot"]
+           "time_path", "timed_leg", "SimTrace", "execute_in_sim", "RobotExecution", "execute_on_robot"]
 
 
 def sim_envelope(T_world_base: np.ndarray, max_penetration: float) -> SafetyEnvelope:
@@ -58,16 +58,20 @@ def time_path(waypoints: np.ndarray, approach_index: int, period: float) -> np.n
     ``MAX_JOINT_SPEED``.
     """
     transfer, approach = waypoints[: approach_index], waypoints[approach_index - 1:]
-    legs = []
-    for path, minimum in ((transfer, TRANSFER_TIME), (approach, APPROACH_TIME)):
-        travel = np.abs(np.diff(path, axis=0)).sum(axis=0).max()
-        duration = max(minimum, 0.5 * np.pi * travel / MAX_JOINT_SPEED)
-        u = np.linspace(0.0, 1.0, max(2, int(round(duration / period)) + 1))
-        s = (0.5 - 0.5 * np.cos(np.pi * u)) * (len(path) - 1)
-        lo = np.minimum(np.floor(s).astype(int), len(path) - 2)
-        frac = (s - lo)[:, None]
-        legs.append(path[lo] * (1 - frac) + path[lo + 1] * frac)
+    legs = [timed_leg(transfer, TRANSFER_TIME, period), timed_leg(approach, APPROACH_TIME, period)]
     return np.vstack([legs[0], legs[1][1:]])
+
+
+def timed_leg(path: np.ndarray, minimum: float, period: float) -> np.ndarray:
+    """Waypoints (W >= 2, 6) timed at spacing ``period``, resting at both ends (cosine time scaling
+    along the waypoints): at least ``minimum`` s, peaking near ``MAX_JOINT_SPEED``. (T, 6)."""
+    travel = np.abs(np.diff(path, axis=0)).sum(axis=0).max()
+    duration = max(minimum, 0.5 * np.pi * travel / MAX_JOINT_SPEED)
+    u = np.linspace(0.0, 1.0, max(2, int(round(duration / period)) + 1))
+    s = (0.5 - 0.5 * np.cos(np.pi * u)) * (len(path) - 1)
+    lo = np.minimum(np.floor(s).astype(int), len(path) - 2)
+    frac = (s - lo)[:, None]
+    return path[lo] * (1 - frac) + path[lo + 1] * frac
 
 
 class SimTrace:

@@ -55,6 +55,7 @@ from edgs_jax.execution import (  # noqa: F401  (re-exported: the execution stag
 from edgs_jax.perception.camera import Observation
 from edgs_jax.planner import GraspPlan, PlannerConfig, plan_grasp
 from edgs_jax.sim import ExecutionRecord, SimRobot
+from edgs_jax.twin import LiftTwin
 
 TARGET_BOX_PADDING = 0.005  # m around an object's box when matching a mask to the scene's objects
 MIN_TARGET_SHARE = 0.5  # share of the mask's points that must lie on the matched object
@@ -184,16 +185,39 @@ class VerifierLog:
     seconds: float = 0.0
 
 
-def sim_verifier(robot: SimRobot, target: int, log: VerifierLog | None = None, backend: str = "auto"):
-    """The planner's ``verifier``: actions (k, 12) -> success (k,) by ``verify_candidates`` on the target
-    object at its current pose in the robot's scene (its own friction); calls are kept in ``log``."""
+VERIFY_PROTOCOLS = ("pull", "lift")
+
+
+def verify_protocol(verify) -> str | None:
+    """The verification protocol ``run_request``'s ``verify`` names: None (off), "pull" or "lift"
+    (True is "pull"); a clear error for anything else."""
+    if verify is None or verify is False:
+        return None
+    if verify is True:
+        return "pull"
+    if verify not in VERIFY_PROTOCOLS:
+        raise InputError(f"verify must be False, True or one of {VERIFY_PROTOCOLS}, got {verify!r}")
+    return verify
+
+
+def sim_verifier(robot: SimRobot, target: int, log: VerifierLog | None = None, backend: str = "auto",
+                 protocol: str = "pull"):
+    """The planner's ``verifier``: actions (k, 12) -> success (k,) on the target object at its current
+    pose in the robot's scene (its own mesh, mass and friction); calls are kept in ``log``.
+
+    protocol "pull": ``verify_candidates`` (DexGraspBench's test: the hand held in space, six pulls of
+    10 m/s^2 x mass; ``backend`` picks MuJoCo C or MJX). "lift": ``twin.LiftTwin`` (a copy of the
+    scene: the arm placed at the grasp, the execution's close, lift and hold).
+    """
     from edgs_jax.verify import verify_candidates
 
+    protocol = verify_protocol(protocol)
     obj, pose = robot.built.objects[target], robot.object_poses()[target].copy()
+    twin = LiftTwin(robot, target) if protocol == "lift" else None
 
     def verify(actions):
         t0 = time.perf_counter()
-        result = verify_candidates(actions, obj, pose, backend=backend)
+        result = twin.run(actions) if twin is not None else verify_candidates(actions, obj, pose, backend=backend)
         if log is not None:
             log.results.append(result)
             log.seconds += time.perf_counter() - t0
@@ -289,7 +313,7 @@ def run_request(observation: Observation | None = None, *, text: str | None = No
                 microphone_s: float | None = None, mask=None, robot: Robot | None = None, target: int | None = None,
                 vocabulary=None, segmenter=None, mu: float | None = None, material: str | None = None,
                 q_current=None, T_world_base=None, config: PlannerConfig = PlannerConfig(), seed: int = 0,
-                verify: bool = False, execute: bool = True, record_sim: bool = False,
+                verify: bool | str = False, execute: bool = True, record_sim: bool = False,
                 progress: Progress | None = None) -> RequestResult:
     """A grasp request end to end (see the module docstring); returns a ``RequestResult``.
 
@@ -303,7 +327,7 @@ def run_request(observation: Observation | None = None, *, text: str | None = No
     segmenter: RERE's instance segmenter. mu / material: override the
     friction RERE read from the target's material class. verify: check the
     ranked candidates in simulation before the top 3 are taken (needs a
-    ``SimRobot``). execute: run the plan on ``robot``. record_sim: keep
+    ``SimRobot``): True or "pull", or "lift" (``sim_verifier``). execute: run the plan on ``robot``. record_sim: keep
     the simulated body poses (``result.trace``). progress: callable
     (stage, text) told when each stage starts.
     """
@@ -317,6 +341,7 @@ def run_request(observation: Observation | None = None, *, text: str | None = No
         stages.done("render", t0)
     if not isinstance(observation, Observation):
         raise InputError(f"observation must be an edgs_jax Observation, got {type(observation).__name__}")
+    verify = verify_protocol(verify)
     if verify and not sim:
         raise InputError("verification simulates the target object's model: it needs a SimRobot (a scene)")
     result = RequestResult(status="planned", message="", observation=observation, timings=stages.timings)
@@ -364,7 +389,7 @@ def _plan_stage(result, stages, robot, target, q_current, T_world_base, config, 
     verifier = None
     if verify:
         result.verification = VerifierLog()
-        verifier = sim_verifier(robot, result.target, result.verification)
+        verifier = sim_verifier(robot, result.target, result.verification, protocol=verify)
     t0 = stages.start("plan", f"DGCG + DGR, {config.num_candidates} candidates")
     try:
         result.plan = plan_request(result.observation, result.mask, mu=result.mu, q_current=q_current,

@@ -124,6 +124,11 @@ class SimRobot(Robot):
 
     # ------------------------------------------------------------------ state
 
+    def reset(self, q_home=None) -> None:
+        """The scene back to its placements, the arm at rest at q_home (6,) (default ``HOME_Q``), the hand open."""
+        self._require_open()
+        self._reset(np.asarray(HOME_Q if q_home is None else q_home, dtype=np.float64))
+
     def _reset(self, q_home: np.ndarray) -> None:
         if q_home.shape != (len(ARM_JOINT_NAMES),) or not np.all(np.isfinite(q_home)):
             raise InputError(f"q_home must be (6,) finite joint angles, got {q_home}")

@@ -36,7 +36,7 @@ from edgs_jax.demo import upright  # noqa: E402,F401  (an object standing uprigh
 from edgs_jax.errors import EdgsError  # noqa: E402
 from edgs_jax.execution import APPROACH_TIME, MAX_JOINT_SPEED, PALM_BOX, make_sim_robot, time_path  # noqa: E402,F401
 from edgs_jax.execution import sim_envelope as envelope  # noqa: E402,F401
-from edgs_jax.pipeline import run_request  # noqa: E402
+from edgs_jax.pipeline import VERIFY_PROTOCOLS, run_request  # noqa: E402
 from edgs_jax.planner import PlannerConfig, plan_grasp  # noqa: E402,F401
 from edgs_jax.scene import ObjectPlacement, Scene, settle_scene  # noqa: E402,F401
 from edgs_kernels.rotations import rotvec_to_mat  # noqa: E402
@@ -62,12 +62,12 @@ class Attempt:
 
 
 def attempt(scene: Scene, target: int, key: str, seed: int, config: PlannerConfig, mask_fn=None,
-            verify: bool = False) -> Attempt:
+            verify: bool | str = False) -> Attempt:
     """One grasp attempt on object ``target`` (index into ``scene.objects``).
 
     mask_fn: optional observation -> (mask, extra dict) (e.g. RERE on a
     request); default the ground-truth mask. verify: the planner checks its
-    ranked candidates in simulation first (``run_request(verify=True)``). Returns the attempt record;
+    ranked candidates in simulation first (``run_request``'s verify: a protocol name or True). Returns the attempt record;
     the robot (with the scene's final state) is returned by ``attempt_with_robot``.
     """
     record, robot = attempt_with_robot(scene, target, key, seed, config, mask_fn, verify)
@@ -75,7 +75,7 @@ def attempt(scene: Scene, target: int, key: str, seed: int, config: PlannerConfi
     return record
 
 
-def attempt_with_robot(scene, target, key, seed, config, mask_fn=None, verify: bool = False):
+def attempt_with_robot(scene, target, key, seed, config, mask_fn=None, verify: bool | str = False):
     """``attempt``, also returning the ``SimRobot`` (the scene's final state): ``pipeline.run_request``
     on the robot's rendered frame with the mask (ground truth or ``mask_fn``'s) and the target's friction."""
     t0 = time.perf_counter()
@@ -181,8 +181,10 @@ def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help=quick_help)
     p.add_argument("--json", help="write the results here (resumes from PATH.partial)")
-    p.add_argument("--verify", action="store_true",
-                   help="the planner verifies its ranked candidates in simulation before choosing")
+    p.add_argument("--verify", nargs="?", const="pull", default=None, choices=VERIFY_PROTOCOLS,
+                   help="the planner verifies its ranked candidates in simulation before choosing: pull "
+                        "(default: the hand held, six pulls on the object) or lift (a copy of the scene: close, "
+                        "lift, hold)")
     return p
 
 

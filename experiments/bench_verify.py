@@ -14,7 +14,11 @@ threaded loop of ``mj_step`` over per-thread ``MjData`` (the other MuJoCo C
 way, here to measure which is faster). Cold = first call for that shape
 (model build, thread pool, XLA compile or persistent-cache load); warm =
 the second call. Agreement: the fraction of candidates whose verdict
-(success) is the same as MuJoCo C's rollout, and the confusion counts. MJX's cold time
+(success) is the same as MuJoCo C's rollout, and the confusion counts.
+Last, both protocols against the simulated execution itself (``bench_lift``):
+the same candidates with the object on the table, each executed (approach,
+close, lift, hold) in the UR5 scene, the lift protocol's ``LiftTwin`` and
+the pull protocol's verdicts compared with the outcome. MJX's cold time
 is its ahead-of-time compile (``MjxRunner.compile``; nothing simulated),
 its warm time the first run after it, which loads the programs from the
 persistent compilation cache (a second full run would double the time
@@ -199,6 +203,40 @@ def bench_execution(obj, seed: int) -> dict:
                 wall_s=t, first_wall_s=t_first, real_time_factor=rec.sim_seconds / t, ik_ok=ok)
 
 
+def bench_lift(obj, n: int, seed: int, nthread: int) -> dict:
+    """The two verifiers against the simulated execution, on the same n candidates (``candidates``)
+    with the object resting on the table: ``LiftTwin`` (lift protocol) and ``verify_candidates``
+    (pull protocol, MuJoCo C), each verdict compared with ``execute_grasp`` of the candidate (plain
+    approach from the home pose, close, lift 10 cm, hold 2 s) in a fresh scene."""
+    from edgs_jax.execution import make_sim_robot
+    from edgs_jax.scene import ObjectPlacement, Scene
+    from edgs_jax.sim import approach_path, execute_grasp
+    from edgs_jax.twin import LiftTwin
+
+    actions, T = candidates(obj, n, seed)
+    quat = Rotation.from_matrix(T[:3, :3]).as_quat()  # x, y, z, w
+    scene = Scene(objects=(ObjectPlacement(obj.name, tuple(map(float, T[:3, 3])),
+                                           (float(quat[3]), *map(float, quat[:3]))),))
+    robot = make_sim_robot(scene)
+    twin = LiftTwin(robot, 0)
+    twin.run(actions[:1])  # JIT of the grasp joints and the lift IK
+    lift, t_lift = _timed(lambda: twin.run(actions))
+    twin.close()
+    pull = verify_candidates(actions, obj, robot.object_poses()[0], backend="c", nthread=nthread)
+    executed, t_exec = [], 0.0
+    for a in actions:
+        robot.reset()
+        path, ok = approach_path(robot, a)
+        rec, t = _timed(lambda: execute_grasp(robot, path, robot.control_period, a[6:]) if ok else None)
+        executed.append(bool(rec is not None and rec.success))
+        t_exec += t
+    robot.close()
+    executed = np.asarray(executed)
+    return dict(n=n, executed_success=float(executed.mean()), lift_s=t_lift, lift_per_s=n / t_lift,
+                execution_s_each=t_exec / n, pull_per_s=n / pull.seconds,
+                lift_vs_execution=_agreement(lift.success, executed), pull_vs_execution=_agreement(pull.success, executed))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny sizes (smoke test): batches 8 and 64 (MJX 8)")
@@ -221,6 +259,7 @@ def main(argv=None):
           f"{jax.default_backend()}, mujoco {mujoco.__version__}", flush=True)
     rows, loop = bench(obj, batches, mjx_max, args.seed, args.threads)
     execution = bench_execution(obj, args.seed)
+    lift = bench_lift(obj, 8 if args.quick else 32, args.seed, args.threads)
     print(f"{'batch':>6}{'C cold s':>10}{'C warm s':>10}{'C cand/s':>10}{'MJX cold s':>12}{'MJX warm s':>12}"
           f"{'MJX cand/s':>12}{'C/MJX':>8}{'agree':>7}{'succ C':>8}{'succ MJX':>9}")
     for r in rows:
@@ -233,9 +272,16 @@ def main(argv=None):
     print(f"simulated execution (UR5 + hand, approach 3 s, close, lift 10 cm, hold 2 s): {execution['wall_s']:.2f} s wall "
           f"for {execution['sim_s']:.2f} s simulated (real-time factor {execution['real_time_factor']:.1f}; first call "
           f"{execution['first_wall_s']:.2f} s with JIT), success {execution['success']}")
+    la, pa = lift["lift_vs_execution"], lift["pull_vs_execution"]
+    print(f"against the simulated execution of the same {lift['n']} candidates on the table "
+          f"({lift['executed_success']:.2f} succeed, {lift['execution_s_each']:.2f} s wall each): lift protocol "
+          f"(LiftTwin) agrees on {la['agreement']:.3f} ({lift['lift_per_s']:.1f} candidates/s; passes "
+          f"{la['only_ours']} that fail, fails {la['only_ref']} that hold), pull protocol (MuJoCo C) on "
+          f"{pa['agreement']:.3f} ({lift['pull_per_s']:.1f}/s; {pa['only_ours']} / {pa['only_ref']})")
     summary = dict(bench="verify", quick=args.quick, seed=args.seed, object=obj.name, jax=jax.__version__,
                    jax_backend=jax.default_backend(), mujoco=mujoco.__version__, threads=args.threads,
-                   steps_per_candidate=s.steps_per_candidate, rows=rows, c_loop=loop, execution=execution)
+                   steps_per_candidate=s.steps_per_candidate, rows=rows, c_loop=loop, execution=execution,
+                   lift=lift)
     return emit(summary, args.json)
 
 
