@@ -115,7 +115,7 @@ class Reporter:
 
 
 def _planner_options(p: argparse.ArgumentParser) -> None:
-    from edgs_jax.pipeline import VERIFY_PROTOCOLS
+    from edgs_jax.pipeline import VERIFY_HELP, VERIFY_PROTOCOLS
     from edgs_jax.planner import PlannerConfig
 
     g = p.add_argument_group("planner")
@@ -125,10 +125,7 @@ def _planner_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--fast", action="store_true",
                    help=f"small budgets for a quick look: {FAST_CANDIDATES} candidates, "
                         "STOMP 12 iterations x 8 rollouts")
-    g.add_argument("--verify", nargs="?", const="pull", default=None, choices=VERIFY_PROTOCOLS,
-                   help="verify the ranked candidates in simulation (MuJoCo) before the top 3 are taken: "
-                        "pull (default: the hand held, six pulls on the object) or lift (a copy of the scene: "
-                        "close, lift, hold)")
+    g.add_argument("--verify", nargs="?", const="pull", default=None, choices=VERIFY_PROTOCOLS, help=VERIFY_HELP)
     g.add_argument("--verify-top", type=int, default=PlannerConfig.verify_top,
                    help=f"how many ranked candidates --verify checks (default {PlannerConfig.verify_top})")
     g.add_argument("--mu", type=float, help="friction coefficient (overrides the material RERE reads)")

@@ -21,8 +21,7 @@ from edgs_jax.drivers.ur import SafetyEnvelope, ur5_fk_frames
 from edgs_jax.errors import UnreachableError
 from edgs_jax.planner import GraspPlan, PlannerConfig
 from edgs_jax.scene import Scene
-from edgs_jax.sim import PREGRASP_MARGIN, SQUEEZE, ExecutionRecord, SimRobot, execute_grasp, joint_path
-from edgs_jax.verify.protocol import BEND_DOFS
+from edgs_jax.sim import PREGRASP_MARGIN, SQUEEZE, ExecutionRecord, SimRobot, execute_grasp, joint_path, shift_bend
 
 # The arm's safety envelope in simulation: the driver's, with the hand box cut to the palm
 # (the fingers' table clearance is the planner's closing kernel's job, at the same tolerance).
@@ -146,9 +145,7 @@ def execute_on_robot(robot: Robot, plan: GraspPlan, T_world_base, period: float,
 
     t0 = time.perf_counter()
     h = np.asarray(plan.action[6:], float)
-    pre, sq = h.copy(), h.copy()
-    pre[BEND_DOFS] = np.clip(h[BEND_DOFS] - pregrasp_margin, 0.0, 1.0)
-    sq[BEND_DOFS] = np.clip(h[BEND_DOFS] + squeeze, 0.0, 1.0)
+    pre, sq = shift_bend(h, -pregrasp_margin), shift_bend(h, squeeze)
     robot.set_hand(pre)
     robot.wait_until_settled()
     trajectory = time_path(plan.trajectory, plan.approach_index, period)

@@ -186,6 +186,9 @@ class VerifierLog:
 
 
 VERIFY_PROTOCOLS = ("pull", "lift")
+VERIFY_HELP = ("the planner verifies its ranked candidates in simulation before taking the top 3: pull (the "
+               "default: the hand held in space, six pulls on the object) or lift (a copy of the scene: approach, "
+               "close, lift, hold)")
 
 
 def verify_protocol(verify) -> str | None:
@@ -201,19 +204,20 @@ def verify_protocol(verify) -> str | None:
 
 
 def sim_verifier(robot: SimRobot, target: int, log: VerifierLog | None = None, backend: str = "auto",
-                 protocol: str = "pull"):
+                 protocol: str = "pull", q_current=None, pregrasp_distance: float = PlannerConfig().pregrasp_distance):
     """The planner's ``verifier``: actions (k, 12) -> success (k,) on the target object at its current
     pose in the robot's scene (its own mesh, mass and friction); calls are kept in ``log``.
 
     protocol "pull": ``verify_candidates`` (DexGraspBench's test: the hand held in space, six pulls of
     10 m/s^2 x mass; ``backend`` picks MuJoCo C or MJX). "lift": ``twin.LiftTwin`` (a copy of the
-    scene: the arm placed at the grasp, the execution's close, lift and hold).
+    scene: the arm at the pre-grasp, then the execution's approach, close, lift and hold, with the IK
+    branches the plan takes from ``q_current`` at ``pregrasp_distance``).
     """
     from edgs_jax.verify import verify_candidates
 
     protocol = verify_protocol(protocol)
     obj, pose = robot.built.objects[target], robot.object_poses()[target].copy()
-    twin = LiftTwin(robot, target) if protocol == "lift" else None
+    twin = LiftTwin(robot, target, q_current, pregrasp_distance=pregrasp_distance) if protocol == "lift" else None
 
     def verify(actions):
         t0 = time.perf_counter()
@@ -389,7 +393,8 @@ def _plan_stage(result, stages, robot, target, q_current, T_world_base, config, 
     verifier = None
     if verify:
         result.verification = VerifierLog()
-        verifier = sim_verifier(robot, result.target, result.verification, protocol=verify)
+        verifier = sim_verifier(robot, result.target, result.verification, protocol=verify, q_current=q_current,
+                                pregrasp_distance=config.pregrasp_distance)
     t0 = stages.start("plan", f"DGCG + DGR, {config.num_candidates} candidates")
     try:
         result.plan = plan_request(result.observation, result.mask, mu=result.mu, q_current=q_current,

@@ -284,11 +284,25 @@ class BuiltScene:
         for _ in range(int(round(duration / self.model.opt.timestep))):
             mujoco.mj_step(self.model, self.data)
         mujoco.mj_forward(self.model, self.data)
-        poses = self.object_poses()
+        return self.current_scene()
+
+    def current_scene(self) -> Scene:
+        """The scene with every object placed where it is now."""
         placements = tuple(
             replace(p, pos=tuple(map(float, q[:3])), quat=tuple(map(float, q[3:] / np.linalg.norm(q[3:]))))
-            for p, q in zip(self.scene.objects, poses))
+            for p, q in zip(self.scene.objects, self.object_poses()))
         return replace(self.scene, objects=placements)
+
+    def catalog(self) -> Catalog:
+        """The catalog of this build: each placement's (name, colour) -> the object model it was built with."""
+        models = {(p.name, p.color): o for p, o in zip(self.scene.objects, self.objects)}
+
+        def get(name: str, color: str | None):
+            if (name, color) not in models:
+                raise InputError(f"this scene has no {name!r} in colour {color!r}")
+            return models[(name, color)]
+
+        return get
 
     def max_object_speed(self) -> float:
         """Largest linear speed (m/s) of any object body now."""

@@ -48,6 +48,7 @@ from edgs_jax.drivers.interface import (
 from edgs_jax.drivers.ur import CB3_CONTROL_PERIOD, SafetyEnvelope
 from edgs_jax.errors import DriverError, InputError, SafetyEnvelopeError
 from edgs_jax.scene import ROBOT_PREFIX, RobotMount, Scene, SceneRenderer, build_scene
+from edgs_jax.verify.model import hand_joint_angles
 from edgs_jax.verify.protocol import BEND_DOFS
 from edgs_kernels.ur5 import ur5_ik_nearest
 
@@ -103,6 +104,9 @@ class SimRobot(Robot):
         self._hand_act = np.array([m.actuator(ROBOT_PREFIX + n).id for n in _HAND_ACTUATORS])
         jnt = m.actuator_trnid[self._hand_act, 0]
         self._hand_qpos, self._hand_dof = m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
+        arm_joints = {ROBOT_PREFIX + n + "_joint" for n in ARM_JOINT_NAMES}
+        self._hand_joint_qpos = np.array([m.jnt_qposadr[j] for j in range(m.njnt) if m.joint(j).name.startswith(
+            ROBOT_PREFIX) and m.joint(j).name not in arm_joints])  # every hand joint, the hand model's order
         self._hand_lo, self._hand_hi = m.actuator_ctrlrange[self._hand_act].T.copy()
         self._hand_forcerange = m.actuator_forcerange[self._hand_act].copy()
         self._hand_kp = m.actuator_gainprm[self._hand_act, 0].copy()
@@ -124,10 +128,20 @@ class SimRobot(Robot):
 
     # ------------------------------------------------------------------ state
 
-    def reset(self, q_home=None) -> None:
-        """The scene back to its placements, the arm at rest at q_home (6,) (default ``HOME_Q``), the hand open."""
+    def reset(self, q_home=None, h=None) -> None:
+        """The scene back to its placements, the arm at rest at q_home (6,) (default ``HOME_Q``), the hand
+        at rest at h (6,) with its servos there (default open)."""
         self._require_open()
         self._reset(np.asarray(HOME_Q if q_home is None else q_home, dtype=np.float64))
+        if h is None:
+            return
+        h, _, _ = validate_hand_command(h)
+        if np.any(np.isnan(h)):
+            raise InputError("reset needs a complete h (no NaN)")
+        self.data.qpos[self._hand_joint_qpos] = hand_joint_angles(h[None])[0]
+        self._hand_target, self._hand_ref = h.copy(), h.copy()
+        self.data.ctrl[self._hand_act] = self._hand_lo + h * (self._hand_hi - self._hand_lo)
+        mujoco.mj_forward(self.model, self.data)
 
     def _reset(self, q_home: np.ndarray) -> None:
         if q_home.shape != (len(ARM_JOINT_NAMES),) or not np.all(np.isfinite(q_home)):
@@ -418,6 +432,14 @@ def _in_hand(robot: SimRobot, k: int) -> np.ndarray:
     return T[:3, :3].T @ (robot.object_poses()[k, :3] - T[:3, 3])
 
 
+def shift_bend(h, delta: float) -> np.ndarray:
+    """h (6,) with its five bending DOFs moved by ``delta`` (clipped to [0, 1]; the thumb rotation kept):
+    the pre-shape is ``shift_bend(h, -PREGRASP_MARGIN)``, the squeeze ``shift_bend(h, SQUEEZE)``."""
+    out = np.array(h, dtype=float)
+    out[BEND_DOFS] = np.clip(out[BEND_DOFS] + delta, 0.0, 1.0)
+    return out
+
+
 def lift_trajectory(robot: SimRobot, lift: float, duration: float) -> tuple[np.ndarray, bool]:
     """Joint trajectory (T, 6) at ``robot.control_period`` raising the flange ``lift`` m (world z), and IK ok.
 
@@ -498,9 +520,7 @@ def execute_grasp(robot: SimRobot, trajectory, dt: float, h, target: int = 0, li
     n_obj = len(robot.built.object_body)
     if not 0 <= target < n_obj:
         raise InputError(f"target must index one of the scene's {n_obj} objects, got {target}")
-    pre, sq = h.copy(), h.copy()
-    pre[BEND_DOFS] = np.clip(h[BEND_DOFS] - pregrasp_margin, 0.0, 1.0)
-    sq[BEND_DOFS] = np.clip(h[BEND_DOFS] + squeeze, 0.0, 1.0)
+    pre, sq = shift_bend(h, -pregrasp_margin), shift_bend(h, squeeze)
     geoms = robot.object_geoms(target)
     start = robot.object_poses()[target, :3].copy()
     robot.set_hand(pre)

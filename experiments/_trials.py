@@ -36,7 +36,7 @@ from edgs_jax.demo import upright  # noqa: E402,F401  (an object standing uprigh
 from edgs_jax.errors import EdgsError  # noqa: E402
 from edgs_jax.execution import APPROACH_TIME, MAX_JOINT_SPEED, PALM_BOX, make_sim_robot, time_path  # noqa: E402,F401
 from edgs_jax.execution import sim_envelope as envelope  # noqa: E402,F401
-from edgs_jax.pipeline import VERIFY_PROTOCOLS, run_request  # noqa: E402
+from edgs_jax.pipeline import VERIFY_HELP, VERIFY_PROTOCOLS, run_request  # noqa: E402
 from edgs_jax.planner import PlannerConfig, plan_grasp  # noqa: E402,F401
 from edgs_jax.scene import ObjectPlacement, Scene, settle_scene  # noqa: E402,F401
 from edgs_kernels.rotations import rotvec_to_mat  # noqa: E402
@@ -181,10 +181,7 @@ def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help=quick_help)
     p.add_argument("--json", help="write the results here (resumes from PATH.partial)")
-    p.add_argument("--verify", nargs="?", const="pull", default=None, choices=VERIFY_PROTOCOLS,
-                   help="the planner verifies its ranked candidates in simulation before choosing: pull "
-                        "(default: the hand held, six pulls on the object) or lift (a copy of the scene: close, "
-                        "lift, hold)")
+    p.add_argument("--verify", nargs="?", const="pull", default=None, choices=VERIFY_PROTOCOLS, help=VERIFY_HELP)
     return p
 
 

@@ -206,11 +206,19 @@ def bench_execution(obj, seed: int) -> dict:
 def bench_lift(obj, n: int, seed: int, nthread: int) -> dict:
     """The two verifiers against the simulated execution, on the same n candidates (``candidates``)
     with the object resting on the table: ``LiftTwin`` (lift protocol) and ``verify_candidates``
-    (pull protocol, MuJoCo C), each verdict compared with ``execute_grasp`` of the candidate (plain
-    approach from the home pose, close, lift 10 cm, hold 2 s) in a fresh scene."""
-    from edgs_jax.execution import make_sim_robot
+    (pull protocol, MuJoCo C), each verdict compared with ``execute_grasp`` of the candidate in the
+    UR5 scene. The execution takes the twin's joints (``dgr.grasp_joints`` from the home pose at the
+    planner's pre-grasp distance): the timed transfer from home to the pre-grasp (a straight
+    joint-space leg, no obstacle avoidance), the approach, close, lift 10 cm; both hold 2 s. What
+    differs is only the transfer, which the twin does not simulate."""
+    import jax.numpy as jnp
+
+    from edgs_jax.dgr import grasp_joints
+    from edgs_jax.errors import EdgsError
+    from edgs_jax.execution import make_sim_robot, time_path
+    from edgs_jax.planner import PlannerConfig
     from edgs_jax.scene import ObjectPlacement, Scene
-    from edgs_jax.sim import approach_path, execute_grasp
+    from edgs_jax.sim import HOME_Q, execute_grasp
     from edgs_jax.twin import LiftTwin
 
     actions, T = candidates(obj, n, seed)
@@ -218,22 +226,27 @@ def bench_lift(obj, n: int, seed: int, nthread: int) -> dict:
     scene = Scene(objects=(ObjectPlacement(obj.name, tuple(map(float, T[:3, 3])),
                                            (float(quat[3]), *map(float, quat[:3]))),))
     robot = make_sim_robot(scene)
-    twin = LiftTwin(robot, 0)
+    twin = LiftTwin(robot, 0, hold=2.0)
     twin.run(actions[:1])  # JIT of the grasp joints and the lift IK
     lift, t_lift = _timed(lambda: twin.run(actions))
     twin.close()
     pull = verify_candidates(actions, obj, robot.object_poses()[0], backend="c", nthread=nthread)
-    executed, t_exec = [], 0.0
-    for a in actions:
+    q_pre, q_grasp, ok = (np.asarray(x, np.float64) for x in grasp_joints(
+        jnp.asarray(actions), jnp.asarray(HOME_Q), robot.T_world_base, PlannerConfig().pregrasp_distance))
+    executed, t_exec = np.zeros(n, bool), 0.0
+    for i, a in enumerate(actions):
         robot.reset()
-        path, ok = approach_path(robot, a)
-        rec, t = _timed(lambda: execute_grasp(robot, path, robot.control_period, a[6:]) if ok else None)
-        executed.append(bool(rec is not None and rec.success))
-        t_exec += t
+        if not ok[i]:
+            continue
+        path = time_path(np.stack([HOME_Q, q_pre[i], q_grasp[i]]), 2, robot.control_period)
+        try:
+            rec, t = _timed(lambda: execute_grasp(robot, path, robot.control_period, a[6:]))
+        except EdgsError:  # e.g. the transfer leaves the safety envelope
+            continue
+        executed[i], t_exec = rec.success, t_exec + t
     robot.close()
-    executed = np.asarray(executed)
     return dict(n=n, executed_success=float(executed.mean()), lift_s=t_lift, lift_per_s=n / t_lift,
-                execution_s_each=t_exec / n, pull_per_s=n / pull.seconds,
+                execution_s_each=t_exec / n, pull_per_s=n / pull.seconds, lift_causes=lift.cause.tolist(),
                 lift_vs_execution=_agreement(lift.success, executed), pull_vs_execution=_agreement(pull.success, executed))
 
 

@@ -8,6 +8,7 @@ the can and variants of it that cannot hold.
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 from scipy.spatial.transform import Rotation
 import pytest
@@ -17,7 +18,9 @@ from edgs_jax.errors import InputError
 from edgs_jax.execution import make_sim_robot
 from edgs_jax.pipeline import VerifierLog, sim_verifier, verify_protocol
 from edgs_jax.scene import ObjectPlacement, Scene
-from edgs_jax.sim import approach_path, execute_grasp
+from edgs_jax.dgr import grasp_joints
+from edgs_jax.planner import PlannerConfig
+from edgs_jax.sim import PREGRASP_MARGIN, approach_path, execute_grasp, shift_bend
 from edgs_jax.twin import LiftTwin
 from edgs_jax.verify import ProtocolSettings, build_verify_model
 from edgs_jax.verify.closing import power_grasp_action
@@ -54,14 +57,17 @@ def test_verdicts_match_the_execution(robot, can):
     good = _power_grasp(robot, can)
     above = good.copy()
     above[2] += 0.2  # closes on air 20 cm above the can
-    actions = np.stack([good, above])
+    actions = np.stack([good, above, good])
     q0, poses0 = robot.joint_positions().copy(), robot.object_poses().copy()
     twin = LiftTwin(robot, 0)
     result = twin.run(actions)
+    alone = twin.run(good[None])
     twin.close()
-    assert result.success.tolist() == [True, False], result
-    assert result.cause.tolist() == ["", "missed"]
+    assert result.success.tolist() == [True, False, True], result
+    assert result.cause.tolist() == ["", "missed", ""]
     assert result.rise[0] > 0.8 * LIFT and abs(result.rise[1]) < 2e-3
+    # each candidate starts from the same state: the same grasp gives the same rise wherever it comes
+    assert result.rise[0] == result.rise[2] == alone.rise[0]
     # the robot it copied is untouched
     np.testing.assert_array_equal(robot.joint_positions(), q0)
     np.testing.assert_array_equal(robot.object_poses(), poses0)
@@ -102,18 +108,27 @@ def test_sim_verifier_runs_the_lift_protocol(robot, can):
 
 
 def test_a_neighbour_on_the_approach_is_a_collision(can):
-    """The twin simulates the straight approach: an object standing where the palm passes on the
-    way in (but clear of the hand at the grasp) stops the grasp as it stops the execution."""
+    """The twin simulates the straight approach: an object standing where the hand passes on the
+    way in (clear of the robot at the pre-grasp) stops the grasp as it stops the execution."""
     alone = make_sim_robot(Scene(objects=(ObjectPlacement("pringles_can", (0.0, 0.0, can.rest_height + 0.001)),)))
     good = _power_grasp(alone, can)
     alone.close()
     palm_normal = Rotation.from_rotvec(good[3:6]).as_matrix()[:, 0]
-    spot = -0.11 * palm_normal[:2] / np.linalg.norm(palm_normal[:2])  # 2.4 cm clear of the can
-    block = objects.get("spam_can")
+    spot = -0.08 * palm_normal[:2] / np.linalg.norm(palm_normal[:2])  # 1.7 cm clear of the can
+    block = objects.get("spam_can")  # turned to stand 50 mm deep along the approach
+    yaw = np.arctan2(palm_normal[1], palm_normal[0]) + np.pi / 2
     robot = make_sim_robot(Scene(objects=(
         ObjectPlacement("pringles_can", (0.0, 0.0, can.rest_height + 0.001)),
-        ObjectPlacement("spam_can", (float(spot[0]), float(spot[1]), block.rest_height + 0.001)))))
-    result = LiftTwin(robot, 0).run(good[None])
+        ObjectPlacement("spam_can", (float(spot[0]), float(spot[1]), block.rest_height + 0.001),
+                        (float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2)))))))
+    twin = LiftTwin(robot, 0)
+    q_pre, _, ok = (np.asarray(x) for x in grasp_joints(jnp.asarray(good[None]), robot.joint_positions(), robot.T_world_base,
+                                                        PlannerConfig().pregrasp_distance))
+    assert ok[0]
+    twin.twin.reset(q_pre[0].astype(float), shift_bend(good[6:], -PREGRASP_MARGIN))
+    assert not twin.twin.contacts(twin.twin.object_geoms(1))  # the robot at the pre-grasp is clear of the block
+    assert all("obj1" not in a + b for a, b, _ in robot.contacts(robot.object_geoms(0)))  # the can is clear of it
+    result = twin.run(good[None])
     assert result.cause.tolist() == ["collision"], result
     assert _executed(robot, good).cause == "collision"
     robot.close()
