@@ -113,6 +113,10 @@ def _record_result(record: Attempt, result) -> None:
             approach_z=round(float(rotvec_to_mat(jnp.asarray(plan.action[3:6]))[2, 0]), 4),  # palm normal, world z
             fingers=int(plan.contact_active[b].sum()), palm=bool(plan.palm_active[b]),
             opposition=round(float(plan.opposition[b]), 4), force_closure=int(plan.force_closure.sum()))
+        if plan.verified is not None:  # the verified ones rank first: the chosen one of the top 3 passed if
+            passed = int(plan.verified.sum())  # it lies among them
+            record.extra.update(verified=int(len(plan.verified)), verify_passed=passed,
+                                chosen_verified=bool(plan.best < passed))
     if result.status in _STATUS_CAUSES:
         record.cause, record.extra["error"] = _STATUS_CAUSES[result.status], result.message
     elif result.execution is None:  # the timed path broke the safety envelope: nothing moved

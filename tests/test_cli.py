@@ -253,3 +253,15 @@ def test_python_m_edgs_jax_help():
     run = subprocess.run([sys.executable, "-m", "edgs_jax", "--help"], capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert "demo" in run.stdout and "grasp" in run.stdout and "exit codes" in run.stdout
+
+
+def test_verify_option_names_a_protocol(capsys):
+    from edgs_jax.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["demo"]).verify is None
+    assert parser.parse_args(["demo", "--verify"]).verify == "pull"
+    assert parser.parse_args(["demo", "--verify", "lift"]).verify == "lift"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["demo", "--verify", "shake"])
+    assert "invalid choice: 'shake'" in capsys.readouterr().err
