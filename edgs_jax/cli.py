@@ -128,6 +128,9 @@ def _planner_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--verify", nargs="?", const="pull", default=None, choices=VERIFY_PROTOCOLS, help=VERIFY_HELP)
     g.add_argument("--verify-top", type=int, default=PlannerConfig.verify_top,
                    help=f"how many ranked candidates --verify checks (default {PlannerConfig.verify_top})")
+    g.add_argument("--verify-modes", type=int, default=PlannerConfig.verify_modes,
+                   help="nominal modes --verify samples and checks in turn while none of the checked candidates "
+                        f"passes (default {PlannerConfig.verify_modes})")
     g.add_argument("--mu", type=float, help="friction coefficient (overrides the material RERE reads)")
     g.add_argument("--material", help="material class of the target (e.g. plastic, metal, ceramic)")
 
@@ -206,8 +209,10 @@ def planner_config(args):
         raise errors.InputError(f"--candidates must be even and >= 2, got {n}")
     if args.verify_top < 1:
         raise errors.InputError(f"--verify-top must be >= 1, got {args.verify_top}")
+    if args.verify_modes < 1:
+        raise errors.InputError(f"--verify-modes must be >= 1, got {args.verify_modes}")
     stomp = StompConfig(num_iterations=12, num_rollouts=8) if args.fast else StompConfig()
-    return PlannerConfig(num_candidates=n, verify_top=args.verify_top, stomp=stomp)
+    return PlannerConfig(num_candidates=n, verify_top=args.verify_top, verify_modes=args.verify_modes, stomp=stomp)
 
 
 # ----------------------------------------------------------------------------- main

@@ -26,6 +26,7 @@ import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -99,6 +100,8 @@ class PlannerConfig:
     open hand keeps above the table on that approach (``kernels.clutter``);
     clutter_sweep: samples of the approach it checks. top_k: candidates given to motion planning.
     verify_top: how many ranked candidates a ``verifier`` checks (if given).
+    verify_modes: how many nominal modes are sampled and checked in turn while
+    none of a mode's checked candidates passes the ``verifier`` (1: only the first).
     """
 
     num_candidates: int = 1024
@@ -120,7 +123,20 @@ class PlannerConfig:
     nominal_tries: int = 3
     top_k: int = 3
     verify_top: int = 16
+    verify_modes: int = 1
     stomp: StompConfig = StompConfig()
+
+
+class _Mode(NamedTuple):
+    """One sampled nominal mode inside ``plan_grasp``: the evaluated candidates and their clearance."""
+
+    batch: object
+    affordance: float
+    nominal: np.ndarray
+    pivot: np.ndarray
+    clearance: np.ndarray
+    table_clearance: np.ndarray
+    blocked: np.ndarray
 
 
 @dataclass(eq=False)
@@ -396,58 +412,89 @@ def plan_grasp(
             seen.add(group[i])
             order_d.append(int(i))
     clock.lap("affordance", at_grid.epsilon)
-    for attempt, best_d in enumerate(order_d[: max(1, config.nominal_tries)]):
+    def sample_mode(attempt: int, best_d: int) -> _Mode:
+        """Candidates sampled about grid row best_d (a nominal D), evaluated, with their clearance."""
         p_d, R_d = grid[best_d, :3], np.asarray(rotvec_to_mat(jnp.asarray(grid[best_d, 3:])))
-        pivot = pivots[best_d]
         k_o = float(affordance(jax.tree.map(lambda a, i=best_d: a[i], at_grid)))
-        nominal = grid[best_d]
         poses, h_pre = _sample_fn(config.num_candidates)(
             jax.random.fold_in(k_sample, attempt) if attempt else k_sample, jnp.asarray(p_d, f32),
-            jnp.asarray(R_d, f32), jnp.asarray(pivot, f32), jnp.asarray(config.sigma, f32), jnp.asarray(k_o, f32),
-            *(jnp.asarray(v, f32) for v in _thumb_range(h_grid[best_d, 5], config)),
+            jnp.asarray(R_d, f32), jnp.asarray(pivots[best_d], f32), jnp.asarray(config.sigma, f32),
+            jnp.asarray(k_o, f32), *(jnp.asarray(v, f32) for v in _thumb_range(h_grid[best_d, 5], config)),
         )
         batch = evaluate(target.field, poses, h_pre, *common, *limits)
         objects_m, table_m = (np.asarray(a, dtype=float) for a in clearance(cfield, batch.action, approach))
         clear = _clear((objects_m, table_m), config)
         blocked = np.asarray(batch.force_closure) & ~clear
-        batch = _with_clearance(batch, jnp.asarray(clear))
-        if np.asarray(batch.force_closure).any():
-            break
-    clock.lap("candidates", batch.epsilon)
+        return _Mode(_with_clearance(batch, jnp.asarray(clear)), k_o, grid[best_d], pivots[best_d], objects_m,
+                     table_m, blocked)
 
+    def rank(mode: _Mode) -> np.ndarray:
+        """The force-closure candidates' indices, ranked: by epsilon, reachable only, those whose arm
+        comes near a neighbour last (among the best ARM_CHECKED; padded: a fixed shape)."""
+        fc, epsilon = np.asarray(mode.batch.force_closure), np.asarray(mode.batch.epsilon, dtype=float)
+        reach = np.asarray(_reachable(mode.batch.action, jnp.asarray(T_world_base, f32), config.pregrasp_distance))
+        order = np.argsort(-np.where(fc, epsilon, -np.inf), kind="stable")[: int(fc.sum())]
+        order = order[reach[order]]
+        if len(order) == 0:
+            raise UnreachableError(
+                f"none of the {int(fc.sum())} force-closure candidates is reachable by the UR5 from its base at "
+                f"{np.round(T_world_base[:3, 3], 3).tolist()} (target centre {np.round(target.center, 3).tolist()})")
+        head = order[:ARM_CHECKED]
+        arm_clear = np.asarray(_arm_clutter_clearance(
+            jnp.asarray(np.asarray(mode.batch.action)[np.resize(head, ARM_CHECKED)], f32), jnp.asarray(q_current, f32),
+            jnp.asarray(T_world_base, f32), config.pregrasp_distance,
+            *padded_cloud(clutter, CLUTTER_VOXEL, CLUTTER_POINTS)))[: len(head)]
+        blocked_arm = arm_clear < ARM_CLUTTER_MARGIN
+        return np.concatenate([head[~blocked_arm], order[ARM_CHECKED:], head[blocked_arm]])
+
+    def verify(mode: _Mode, order: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(order with the verified among the best ``verify_top`` first, verdicts (verify_top,))."""
+        checked = order[: config.verify_top]
+        verified = np.asarray(verifier(np.asarray(mode.batch.action, dtype=float)[checked]), dtype=bool)
+        if verified.any():
+            order = np.concatenate([checked[verified], order[config.verify_top:]])
+        return order, verified
+
+    tries = order_d[: max(1, config.nominal_tries)]
+    for used, best_d in enumerate(tries):
+        mode = sample_mode(used, best_d)
+        if np.asarray(mode.batch.force_closure).any():
+            break
+    clock.lap("candidates", mode.batch.epsilon)
+
+    if not np.asarray(mode.batch.force_closure).any():
+        epsilon, feasible = np.asarray(mode.batch.epsilon, dtype=float), np.asarray(mode.batch.feasible)
+        best = float(epsilon[feasible].max()) if feasible.any() else float(epsilon.max())
+        raise NoGraspError(
+            f"no force-closure candidate among {len(epsilon)} ({int(feasible.sum())} feasible, "
+            f"{int(mode.blocked.sum())} more blocked by neighbouring objects); "
+            f"best epsilon {best:.4g} (mu = {mu})", best_epsilon=best)
+    order = rank(mode)
+    verified = None
+    if verifier is not None and config.verify_top > 0:
+        order, verified = verify(mode, order)
+        # None of the checked holds: the next nominal modes (up to verify_modes in all) are sampled and
+        # checked in turn; the first with a verified candidate replaces this one, else this one stays.
+        for attempt, best_d in enumerate(order_d[used + 1: used + config.verify_modes], start=used + 1):
+            if verified.any():
+                break
+            other = sample_mode(attempt, best_d)
+            if not np.asarray(other.batch.force_closure).any():
+                continue
+            try:
+                other_order = rank(other)
+            except UnreachableError:
+                continue
+            other_order, other_verified = verify(other, other_order)
+            if other_verified.any():
+                mode, order, verified = other, other_order, other_verified
+    clock.lap("ranking")
+    batch, k_o, nominal, pivot, objects_m, table_m = (mode.batch, mode.affordance, mode.nominal, mode.pivot,
+                                                      mode.clearance, mode.table_clearance)
     actions = np.asarray(batch.action, dtype=float)
     epsilon = np.asarray(batch.epsilon, dtype=float)
     fc = np.asarray(batch.force_closure)
     feasible = np.asarray(batch.feasible)
-    if not fc.any():
-        best = float(epsilon[feasible].max()) if feasible.any() else float(epsilon.max())
-        raise NoGraspError(
-            f"no force-closure candidate among {len(epsilon)} ({int(feasible.sum())} feasible, "
-            f"{int(blocked.sum())} more blocked by neighbouring objects); "
-            f"best epsilon {best:.4g} (mu = {mu})", best_epsilon=best)
-    # Reachability of every candidate (a fixed shape: one compile), then the ranked reachable ones.
-    reach = np.asarray(_reachable(batch.action, jnp.asarray(T_world_base, f32), config.pregrasp_distance))
-    order = np.argsort(-np.where(fc, epsilon, -np.inf), kind="stable")[: int(fc.sum())]
-    order = order[reach[order]]
-    if len(order) == 0:
-        raise UnreachableError(
-            f"none of the {int(fc.sum())} force-closure candidates is reachable by the UR5 from its base at "
-            f"{np.round(T_world_base[:3, 3], 3).tolist()} (target centre {np.round(target.center, 3).tolist()})")
-    # The best ARM_CHECKED (padded: a fixed shape) whose arm comes near a neighbour go last.
-    head = order[:ARM_CHECKED]
-    arm_clear = np.asarray(_arm_clutter_clearance(
-        jnp.asarray(actions[np.resize(head, ARM_CHECKED)], f32), jnp.asarray(q_current, f32),
-        jnp.asarray(T_world_base, f32), config.pregrasp_distance,
-        *padded_cloud(clutter, CLUTTER_VOXEL, CLUTTER_POINTS)))[: len(head)]
-    blocked_arm = arm_clear < ARM_CLUTTER_MARGIN
-    order = np.concatenate([head[~blocked_arm], order[ARM_CHECKED:], head[blocked_arm]])
-    verified = None
-    if verifier is not None and config.verify_top > 0:
-        checked = order[: config.verify_top]
-        verified = np.asarray(verifier(actions[checked]), dtype=bool)
-        if verified.any():
-            order = np.concatenate([checked[verified], order[config.verify_top:]])
-    clock.lap("ranking")
 
     top = order[: config.top_k]
     if len(top) < config.top_k:  # static shapes for the motion planner: repeat the last one

@@ -33,7 +33,7 @@ import numpy as np  # noqa: E402
 
 from edgs_jax import objects  # noqa: E402
 from edgs_jax.demo import upright  # noqa: E402,F401  (an object standing upright at (x, y), yaw)
-from edgs_jax.errors import EdgsError  # noqa: E402
+from edgs_jax.errors import EdgsError, InputError  # noqa: E402
 from edgs_jax.execution import APPROACH_TIME, MAX_JOINT_SPEED, PALM_BOX, make_sim_robot, time_path  # noqa: E402,F401
 from edgs_jax.execution import sim_envelope as envelope  # noqa: E402,F401
 from edgs_jax.pipeline import VERIFY_HELP, VERIFY_PROTOCOLS, run_request  # noqa: E402
@@ -186,10 +186,15 @@ def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help=quick_help)
     p.add_argument("--json", help="write the results here (resumes from PATH.partial)")
     p.add_argument("--verify", nargs="?", const="pull", default=None, choices=VERIFY_PROTOCOLS, help=VERIFY_HELP)
+    p.add_argument("--verify-modes", type=int, default=PlannerConfig.verify_modes,
+                   help="with --verify: nominal modes sampled and checked in turn while none of the checked "
+                        f"candidates passes (default {PlannerConfig.verify_modes})")
     return p
 
 
-def planner_config(quick: bool) -> PlannerConfig:
+def planner_config(quick: bool, verify_modes: int = PlannerConfig.verify_modes) -> PlannerConfig:
     """The planner settings of an experiment: 512 candidates for --quick, else the defaults."""
-    return PlannerConfig(num_candidates=512) if quick else PlannerConfig()
+    if verify_modes < 1:
+        raise InputError(f"--verify-modes must be >= 1, got {verify_modes}")
+    return PlannerConfig(num_candidates=512 if quick else PlannerConfig.num_candidates, verify_modes=verify_modes)
 

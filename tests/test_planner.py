@@ -167,3 +167,34 @@ def test_an_arm_that_would_touch_a_neighbour_ranks_after_clear_ones(mug_view):
     plan = plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu, config=CONFIG,
                       clutter=neighbour)
     assert arm_clearance(plan.action) >= ARM_CLUTTER_MARGIN
+
+
+def test_a_verifier_that_passes_nothing_moves_the_search_to_the_next_mode(mug_view):
+    """verify_modes: while none of a mode's checked candidates passes, the next nominal mode is sampled
+    and checked; the first mode with a passing candidate is the plan's, the chosen action among them."""
+    obj, obs = mug_view
+    args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
+    calls = []
+
+    def second_call_passes(actions):
+        calls.append(np.array(actions))
+        return np.full(len(actions), len(calls) == 2)
+
+    first = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0, verifier=second_call_passes)
+    assert len(calls) == 1 and not first.verified.any()  # verify_modes = 1: one mode, the plain ranking
+    plain = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0)
+    np.testing.assert_array_equal(first.action, plain.action)
+
+    calls.clear()
+    config = PlannerConfig(num_candidates=CONFIG.num_candidates, stomp=CONFIG.stomp, verify_modes=3)
+    moved = plan_grasp(*args, mu=obj.mu, config=config, seed=0, verifier=second_call_passes)
+    assert len(calls) == 2 and moved.verified.all()
+    assert not np.array_equal(moved.nominal, plain.nominal)  # another nominal D
+    assert np.abs(calls[1] - moved.action).max(axis=1).min() == 0.0  # the chosen action was checked and passed
+    assert moved.force_closure[moved.top3_index].all()
+
+    calls.clear()
+    never = plan_grasp(*args, mu=obj.mu, config=config, seed=0,
+                       verifier=lambda a: calls.append(a) or np.zeros(len(a), bool))
+    assert 1 < len(calls) <= 3 and not never.verified.any()
+    np.testing.assert_array_equal(never.action, plain.action)  # nothing passed: the first mode's plan stays
