@@ -37,7 +37,6 @@ import enum
 import sys
 import time
 import traceback
-from pathlib import Path
 
 from edgs_jax import errors
 

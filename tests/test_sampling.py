@@ -5,7 +5,6 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from edgs_jax import kernels as K
 from edgs_kernels.sampling import flip_pinch, grasp_frame, sample_wrist_poses
 
 ORTHO_TOL = 1e-10

@@ -5,7 +5,6 @@ confidence gate on babble, and the errors."""
 
 from __future__ import annotations
 
-import shutil
 import struct
 from importlib import resources
 

@@ -80,7 +80,7 @@ class CRunner:
         return out
 
     def _run_chunk(self, qpos0, mocap_pos, mocap_quat, schedule, settings, force_world):
-        m, vm = self.vm.model, self.vm
+        vm = self.vm
         n, k = len(qpos0), len(force_world)
         ctrl = self._ctrl(h_at_step(schedule, np.arange(settings.close_steps), settings))  # (n, S, nu)
         mocap = np.concatenate([mocap_pos, mocap_quat], axis=1)  # (n, 7)
