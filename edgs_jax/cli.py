@@ -208,8 +208,6 @@ def planner_config(args):
         raise errors.InputError(f"--candidates must be even and >= 2, got {n}")
     if args.verify_top < 1:
         raise errors.InputError(f"--verify-top must be >= 1, got {args.verify_top}")
-    if args.verify_modes < 1:
-        raise errors.InputError(f"--verify-modes must be >= 1, got {args.verify_modes}")
     stomp = StompConfig(num_iterations=12, num_rollouts=8) if args.fast else StompConfig()
     return PlannerConfig(num_candidates=n, verify_top=args.verify_top, verify_modes=args.verify_modes, stomp=stomp)
 

@@ -126,6 +126,10 @@ class PlannerConfig:
     verify_modes: int = 1
     stomp: StompConfig = StompConfig()
 
+    def __post_init__(self):
+        if self.verify_modes < 1:
+            raise InputError(f"verify_modes must be >= 1 (1: only the first mode), got {self.verify_modes}")
+
 
 class _Mode(NamedTuple):
     """One sampled nominal mode inside ``plan_grasp``: the evaluated candidates and their clearance."""
@@ -442,8 +446,7 @@ def plan_grasp(
         head = order[:ARM_CHECKED]
         arm_clear = np.asarray(_arm_clutter_clearance(
             jnp.asarray(np.asarray(mode.batch.action)[np.resize(head, ARM_CHECKED)], f32), jnp.asarray(q_current, f32),
-            jnp.asarray(T_world_base, f32), config.pregrasp_distance,
-            *padded_cloud(clutter, CLUTTER_VOXEL, CLUTTER_POINTS)))[: len(head)]
+            jnp.asarray(T_world_base, f32), config.pregrasp_distance, *neighbours))[: len(head)]
         blocked_arm = arm_clear < ARM_CLUTTER_MARGIN
         return np.concatenate([head[~blocked_arm], order[ARM_CHECKED:], head[blocked_arm]])
 
@@ -455,8 +458,8 @@ def plan_grasp(
             order = np.concatenate([checked[verified], order[config.verify_top:]])
         return order, verified
 
-    tries = order_d[: max(1, config.nominal_tries)]
-    for used, best_d in enumerate(tries):
+    neighbours = padded_cloud(clutter, CLUTTER_VOXEL, CLUTTER_POINTS)  # the arm check's cloud, every mode's
+    for used, best_d in enumerate(order_d[: max(1, config.nominal_tries)]):
         mode = sample_mode(used, best_d)
         if np.asarray(mode.batch.force_closure).any():
             break
@@ -489,8 +492,7 @@ def plan_grasp(
             if other_verified.any():
                 mode, order, verified = other, other_order, other_verified
     clock.lap("ranking")
-    batch, k_o, nominal, pivot, objects_m, table_m = (mode.batch, mode.affordance, mode.nominal, mode.pivot,
-                                                      mode.clearance, mode.table_clearance)
+    batch = mode.batch
     actions = np.asarray(batch.action, dtype=float)
     epsilon = np.asarray(batch.epsilon, dtype=float)
     fc = np.asarray(batch.force_closure)
@@ -520,17 +522,17 @@ def plan_grasp(
         motion_cost=np.asarray(motions.motion_cost, dtype=float),
         collision_free=np.asarray(motions.collision_free) & np.asarray(motions.ik_ok),
         q_current=q_current,
-        affordance=k_o,
-        nominal=nominal,
-        pivot=pivot,
+        affordance=mode.affordance,
+        nominal=mode.nominal,
+        pivot=mode.pivot,
         contacts=np.asarray(batch.closing.contact_pos),
         contact_normals=np.asarray(batch.closing.contact_normal),
         contact_active=np.asarray(batch.closing.contact_active),
         opposition=np.asarray(batch.intersection.opposition),
         normal_balance=np.asarray(batch.intersection.normal_balance),
         palm_active=np.asarray(batch.closing.palm_active),
-        clearance=objects_m,
-        table_clearance=table_m,
+        clearance=mode.clearance,
+        table_clearance=mode.table_clearance,
         mu=mu,
         features=features,
         target=target,

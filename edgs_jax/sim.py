@@ -399,7 +399,7 @@ class ExecutionRecord:
     wall_seconds: float
 
 
-class _CollisionMonitor:
+class CollisionMonitor:
     """Records robot contacts with anything but the target (geom-name pairs), after each step."""
 
     def __init__(self, robot: SimRobot, target_geoms: np.ndarray):
@@ -525,7 +525,7 @@ def execute_grasp(robot: SimRobot, trajectory, dt: float, h, target: int = 0, li
     start = robot.object_poses()[target, :3].copy()
     robot.set_hand(pre)
     robot.wait_until_settled()
-    monitor = _CollisionMonitor(robot, geoms)
+    monitor = CollisionMonitor(robot, geoms)
     robot.on_step.append(monitor)
     try:
         robot.follow_trajectory(trajectory, dt)

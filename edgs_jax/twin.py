@@ -38,7 +38,7 @@ from edgs_jax.dgr import grasp_joints
 from edgs_jax.errors import DriverError, EdgsError, InputError, SafetyEnvelopeError
 from edgs_jax.execution import APPROACH_TIME, timed_leg
 from edgs_jax.planner import PlannerConfig
-from edgs_jax.sim import PREGRASP_MARGIN, SimRobot, execute_grasp, shift_bend
+from edgs_jax.sim import PREGRASP_MARGIN, CollisionMonitor, SimRobot, execute_grasp, shift_bend
 from edgs_jax.verify.protocol import ACTION_DIM
 
 
@@ -102,8 +102,7 @@ class LiftTwin:
         self.target, self.lift, self.hold = target, lift, hold
         self.close_time, self.lift_time, self.min_lift_fraction = close_time, lift_time, min_lift_fraction
         self.pregrasp_distance = pregrasp_distance
-        self._robot = set(self.twin.robot_geoms.tolist())
-        self._others = set(range(self.twin.model.ngeom)) - self._robot - set(self.twin.object_geoms(target).tolist())
+        self._target_geoms = self.twin.object_geoms(target)
 
     def close(self) -> None:
         self.twin.close()
@@ -136,7 +135,9 @@ class LiftTwin:
     def _one(self, q_pre: np.ndarray, q_grasp: np.ndarray, h: np.ndarray) -> tuple[str, float]:
         r = self.twin
         r.reset(q_pre, shift_bend(h, -PREGRASP_MARGIN))
-        if self._robot_touches_others():  # placed touching the table or a neighbour: the transfer would hit it
+        placed = CollisionMonitor(r, self._target_geoms)
+        placed(r)
+        if placed.hits:  # placed touching the table or a neighbour: the transfer would hit it
             return "collision", np.nan
         path = timed_leg(np.stack([q_pre, q_grasp]), APPROACH_TIME, r.control_period)
         try:
@@ -150,12 +151,3 @@ class LiftTwin:
         except EdgsError as exc:
             return type(exc).__name__, np.nan
         return rec.cause, rec.lift_height
-
-    def _robot_touches_others(self) -> bool:
-        """Whether the robot touches anything but the target now (the table, a neighbour)."""
-        d = self.twin.data
-        for c in d.contact[: d.ncon]:
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if c.dist < 0 and ((g1 in self._robot and g2 in self._others) or (g2 in self._robot and g1 in self._others)):
-                return True
-        return False

@@ -33,7 +33,7 @@ import numpy as np  # noqa: E402
 
 from edgs_jax import objects  # noqa: E402
 from edgs_jax.demo import upright  # noqa: E402,F401  (an object standing upright at (x, y), yaw)
-from edgs_jax.errors import EdgsError, InputError  # noqa: E402
+from edgs_jax.errors import EdgsError  # noqa: E402
 from edgs_jax.execution import APPROACH_TIME, MAX_JOINT_SPEED, PALM_BOX, make_sim_robot, time_path  # noqa: E402,F401
 from edgs_jax.execution import sim_envelope as envelope  # noqa: E402,F401
 from edgs_jax.pipeline import VERIFY_HELP, VERIFY_PROTOCOLS, run_request  # noqa: E402
@@ -193,8 +193,7 @@ def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
 
 
 def planner_config(quick: bool, verify_modes: int = PlannerConfig.verify_modes) -> PlannerConfig:
-    """The planner settings of an experiment: 512 candidates for --quick, else the defaults."""
-    if verify_modes < 1:
-        raise InputError(f"--verify-modes must be >= 1, got {verify_modes}")
+    """The planner settings of an experiment: 512 candidates for --quick, else the defaults; ``verify_modes``
+    as given (``PlannerConfig`` refuses one below 1)."""
     return PlannerConfig(num_candidates=512 if quick else PlannerConfig.num_candidates, verify_modes=verify_modes)
 

@@ -146,7 +146,8 @@ def main(argv=None) -> dict:
         T.progress(len(journal.records), total, record, start)
     summary = summarise(journal.records)
     print_table(summary, args.seed)
-    result = {"experiment": "application", "seed": args.seed, "quick": args.quick, "verify": args.verify, "verify_modes": args.verify_modes,
+    result = {"experiment": "application", "seed": args.seed, "quick": args.quick, "verify": args.verify,
+              "verify_modes": args.verify_modes,
               "success_rate": summary["overall"], **summary, "paper": {**PAPER, "overall": PAPER_OVERALL},
               "trials": [r.__dict__ for r in journal.records]}
     journal.finish(args.json, result)

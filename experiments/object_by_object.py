@@ -115,7 +115,8 @@ def main(argv=None) -> dict:
     cleared = sum(s["successes"] == s["objects"] for s in per_scene)
     print(f"scenes cleared: {cleared} of {n_scenes}; failure causes: {T.causes(records)}")
     result = {
-        "experiment": "object_by_object", "seed": args.seed, "quick": args.quick, "verify": args.verify, "verify_modes": args.verify_modes, "success_rate": rate,
+        "experiment": "object_by_object", "seed": args.seed, "quick": args.quick, "verify": args.verify,
+        "verify_modes": args.verify_modes, "success_rate": rate,
         "attempts": len(records), "successes": int(sum(r.success for r in records)), "scenes": per_scene,
         "failure_causes": T.causes(records), "paper": PAPER_ROWS, "trials": [r.__dict__ for r in records],
     }

@@ -76,7 +76,8 @@ def main(argv=None) -> dict:
     print(f"{'ours (sim)':14s}{_row(ours)}{mean:8.1f}%")
     print(f"failure causes: {T.causes(records)}")
     result = {
-        "experiment": "single_object", "seed": args.seed, "quick": args.quick, "verify": args.verify, "verify_modes": args.verify_modes, "poses": poses,
+        "experiment": "single_object", "seed": args.seed, "quick": args.quick, "verify": args.verify,
+        "verify_modes": args.verify_modes, "poses": poses,
         "success_rate": T.rate(records), "mean_object_success": mean / 100,
         "per_object": per_object, "failure_causes": T.causes(records),
         "paper": {"columns": PAPER_COLUMNS, "rows": PAPER_ROWS, "edgs_mean": PAPER_MEAN},
