@@ -26,6 +26,7 @@ from edgs_kernels._polar_walk import first_index
 
 CORRAL_SIZE = 7  # affinely independent points in R^6
 MAX_STEPS = 40  # major + minor steps; a cap, not a budget (typical: 8-20)
+GAP_TOL = 64.0  # converged: duality gap <= GAP_TOL machine epsilons of the largest squared wrench norm
 
 
 class _State(NamedTuple):
@@ -109,7 +110,7 @@ def min_norm_points(wrenches: jnp.ndarray, max_steps: int = MAX_STEPS):
     sq = jnp.sum(wrenches * wrenches, axis=1)  # (k, N)
     eps = float(jnp.finfo(dtype).eps)
     scale2 = jnp.maximum(jnp.max(sq, axis=0), float(jnp.finfo(dtype).tiny))  # (N,)
-    tol_gap = 64.0 * eps * scale2
+    tol_gap = GAP_TOL * eps * scale2
     ridge = (16.0 if dtype == jnp.float64 else 64.0) * eps * scale2
     smallest = first_index(sq == jnp.min(sq, axis=0)[None])
     start = jnp.sum(wrenches * smallest.astype(dtype)[:, None, :], axis=0)

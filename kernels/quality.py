@@ -20,6 +20,10 @@ directions and epsilon is the least support value among them: an upper bound,
 exact when a proposal is the minimiser.
 - Outside H the minimiser is u = -x*/|x*|, x* the point of H nearest the origin:
   a convex QP, solved exactly by Wolfe's min-norm-point method (``_min_norm.py``).
+  It runs on every grasp first; where it certifies the origin outside H (a
+  converged x* with min_i w_i . x* > 0), epsilon = -|x*| and the walks below are
+  skipped (``_gws_solver.py``: the batch is reordered so that only the chunks
+  holding the other grasps run them).
 - Inside H, epsilon = 1/max{|y| : W y <= 1}, the farthest vertex of the polar
   polytope P; each vertex of P is a facet of H. ``_polar_walk.py`` runs simplex-
   style tableau walks on P (ray from 0 to the boundary, free moves to a vertex,
@@ -34,9 +38,23 @@ exact when a proposal is the minimiser.
   for one walk, 91% exact with 8 walks against 99.4%); misses are nearly
   independent across starts; a tabu search continuing past local maxima was
   worse than restarts at equal step counts (0.8-6% of grasps off by > 1%
-  against 0.5%). Error against the budget: ``experiments/bench_quality.py``
-  (at the default 96 steps: p99 relative error ~1e-9, 0.3-0.5% of closed grasps
-  more than 1% high, the rest exact).
+  against 0.5%). Error against the budget (float64 against qhull where closed,
+  on the benchmark's 5-contact grasps, two seeds of 10,000, and 3-5 contact sets,
+  2,000 and 10,000; ``experiments/bench_quality.py`` prints a sweep): at the
+  default 96 steps p99 ~8e-10 and 0.25-0.36% of closed grasps more than 1% high,
+  the rest exact; 88 steps 0.34-0.51%, 80 steps 0.44-0.63%, 72 steps 0.57-0.82%,
+  64 steps 0.73-1.14% (on three of the four sets over the 1% that a p99 <= 1%
+  goal allows). The errors are all-or-nothing (a missed facet), so the share
+  above 1% is the margin that counts, not the p99. 96 is kept: 88 or 80 steps
+  would still meet that goal in float64 (1.07x, 1.12x faster than 96) but about
+  double float32's share above 1% where epsilon >= 1e-3 (the test's 2,000 sets:
+  0.41% at 96 steps, 0.81% at 88, 0.95% at 80, against its 1% limit).
+- Speed of skipping the walks (2-core CPU under load 4.5-5, warm, same process
+  and inputs against the previous order of work, walks on every grasp):
+  ``experiments/bench_quality.py``'s 10,000 grasps (40-41% certified outside)
+  float32 1.86x (35,400 grasps/s), float64 1.49x (18,600); a planner-like batch
+  of 1,024 of them with 51 in force closure (93-95% certified outside) 4.4x
+  float32 (13 ms against 59), 4.8x float64.
 - Rejected alternatives, measured: qhull facet enumeration (exact; 1,660
   facets and 4-15 ms per 40-wrench grasp here, load-dependent); direction
   sampling (an upper bound; 72% high at the median in the issue's trial);
@@ -49,12 +67,15 @@ wrench norm. It matches the LP test outside the band |epsilon| <= tol: outside
 H Wolfe's distance is exact; a polar walk that meets an unbounded direction
 gives h <= ~0 (origin on or outside the boundary); inside, every candidate is
 an upper bound, so a true epsilon above tol is never reported below it.
-Float32 (measured on 3-5 contact sets against qhull): where epsilon >= 1e-3
-(wrench units) the p99 relative error is ~6e-4 and 0.4% of closed grasps are
-off by more than 1% (float64: 0.35%); below that, float32 rounding of the far
-polar vertices (|y| ~ 1/epsilon) dominates (errors of 1-15% at epsilon ~ 1e-5):
-use float64 where near-boundary values matter. The float32 verdict matched
-qhull's on every test grasp with |epsilon| >= 1e-3.
+Float32 (measured on 3-5 contact sets against qhull, 2,000 and 10,000): where
+epsilon >= 1e-3 (wrench units) the p99 relative error is 3-6e-4 and 0.2-0.4% of
+closed grasps are off by more than 1% (float64: 0.3%); below that, float32
+rounding of the far polar vertices (|y| ~ 1/epsilon) dominates (errors of 1-15%
+at epsilon ~ 1e-5; over all closed grasps the p99 is 2-11%, against float64's
+~8e-10): use float64 where near-boundary values matter. The float32 verdict
+matched qhull's on every test grasp with |epsilon| >= 1e-3; nearer the boundary
+it differs from the LP's on 8 of 9,961 benchmark grasps and 79 of 9,820 3-5
+contact sets (float64: 0 and 2, the two with qhull epsilon ~ 0).
 
 Gradients: ``epsilon`` differentiates as d epsilon / d w_i = lambda_i u*, the
 envelope theorem with the KKT weights lambda of the minimising direction u*
@@ -70,7 +91,7 @@ import jax.numpy as jnp
 
 from edgs_kernels._gws_solver import MAX_STARTS, directions_fn
 
-DEFAULT_BUDGET = 96  # pivot steps of the polar walks per grasp
+DEFAULT_BUDGET = 96  # pivot steps of the polar walks per grasp (chosen by measurement: module docs)
 DEFAULT_TEMPERATURE = 1e-3  # wrench units (unit normal force; torques divided by L)
 _FC_TOL = 128.0  # machine epsilons of the largest wrench norm
 
@@ -92,7 +113,9 @@ def solve(wrenches: jnp.ndarray, budget: int = DEFAULT_BUDGET):
     Directions: the farthest polar vertex the walks reached, the last walk's
     point, a recession direction where the polar is unbounded (else a repeat),
     and -x*/|x*| for the point x* of the hull nearest the origin; each bounds
-    epsilon from above through its support value. rows/weights: the KKT weights
+    epsilon from above through its support value. Where Wolfe's method
+    certifies the origin outside the hull the walks are skipped and all four
+    are -x*/|x*|. rows/weights: the KKT weights
     of each (convex; the hull point sum_j weight_j w_{row_j} lies on the
     supporting plane), so that d epsilon / d w_{row_j} = weight_j u. Under
     ``jax.vmap`` the whole batch goes to the batch-last solver in one call
@@ -175,7 +198,8 @@ def epsilon_surrogate(
     wrenches: (k, 6). The exact solver picks the candidate directions U
     (:func:`candidate_directions`: the walks' farthest and last points, a
     recession direction, -x*/|x*|; the minimiser of h among them), held
-    constant; the surrogate is
+    constant (for a grasp certified outside the hull, -x*/|x*| four times: the
+    surrogate is then h_t(u*) - t log 4); the surrogate is
     :func:`soft_epsilon` over U. Its gradient is the exact gradient of that
     smooth function at fixed U (by the envelope theorem it tends to a
     subgradient of epsilon as temperature -> 0). It spreads over all wrenches

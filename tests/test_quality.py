@@ -291,6 +291,41 @@ def test_single_nested_and_batched_calls_agree(random_sets):
     assert _solve_block._cache_size() == before  # new values, same shapes: no retrace
 
 
+COMPACT_BATCH = 2 * BLOCK + 22  # over two walk chunks, a multiple of neither chunk size
+# Batched and single-grasp programs round differently (Wolfe stops anywhere within its
+# duality-gap tolerance): 1.3e-10 relative seen on an outside grasp, as before the compaction.
+COMPACT_RTOL = 1e-9
+_solve_compact = jax.jit(jax.vmap(lambda w: (*quality.grasp_quality(w), quality.candidate_directions(w))))
+
+
+def test_compaction_matches_single_grasps(random_sets):
+    """Only grasps Wolfe does not certify outside run the polar walks (moved to the front of
+    the batch and back): each grasp gets the result it gets alone, whatever the mix and
+    order of inside and outside grasps, also with none or all of them inside."""
+    w, _, ref, eps_fixture, fc_fixture = random_sets
+    inside, outside = np.flatnonzero(ref > MARGIN), np.flatnonzero(ref < -MARGIN)
+    assert len(inside) >= COMPACT_BATCH and len(outside) >= COMPACT_BATCH
+    runs = np.resize([1, 3, 2, 4, 1, 1, 5, 2], COMPACT_BATCH)  # alternate runs, outside first
+    kinds = np.concatenate([np.full(r, i % 2) for i, r in enumerate(runs)])[:COMPACT_BATCH]
+    mixed = np.empty(COMPACT_BATCH, int)
+    mixed[kinds == 0] = outside[: np.sum(kinds == 0)]
+    mixed[kinds == 1] = inside[: np.sum(kinds == 1)]
+    single = jax.jit(quality.grasp_quality)
+    tiny = jax.jit(jax.vmap(quality.grasp_quality))
+    for batch in (mixed, inside[:COMPACT_BATCH], outside[:COMPACT_BATCH], mixed[:3]):
+        run = _solve_compact if len(batch) == COMPACT_BATCH else tiny
+        eps, fc = (np.asarray(o) for o in run(jnp.asarray(w[batch]))[:2])
+        alone = [single(jnp.asarray(w[i])) for i in batch]
+        np.testing.assert_allclose(eps, [float(e) for e, _ in alone], rtol=COMPACT_RTOL, atol=1e-15)
+        np.testing.assert_array_equal(fc, [bool(f) for _, f in alone])
+        np.testing.assert_allclose(eps, eps_fixture[batch], rtol=COMPACT_RTOL, atol=1e-15)
+        np.testing.assert_array_equal(fc, fc_fixture[batch])
+    # Grasps certified outside skip the walks: their four candidates are all -x*/|x*|.
+    u = np.asarray(_solve_compact(jnp.asarray(w[mixed]))[2])
+    out = kinds == 0
+    assert 0.3 < out.mean() < 0.7 and np.all(u[out] == u[out][:, :1])
+
+
 def test_epsilon_gradient_matches_finite_differences():
     rng = np.random.default_rng(5)
     cs = random_contact_sets(rng, 40, contacts=(5, 5), fractions=(1.0, 0.0))
