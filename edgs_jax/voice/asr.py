@@ -53,6 +53,10 @@ class AsrConfig:
     lw: weight of the grammar's transition probabilities (pocketsphinx ``lw``).
     beam, wbeam: pocketsphinx path and word beams (wider than its defaults 1e-48 and 7e-29:
         noisy speech otherwise often ends with no complete parse).
+    topn: Gaussians of the acoustic model scored per frame (pocketsphinx ``topn``, default 4).
+        Measured with the rest of this config on 3 x 72 commands (seeds 0-2): 16 gives command
+        accuracy 95.8% clean and 89.4% at 10 dB SNR against 94.4% and 85.6% with 4, the same
+        rejection of the negative controls, at about 1.5x the decode time.
     comfort_noise_rms: white noise (int16 LSB rms) added before decoding (seeded, deterministic).
     denoise_below_db: Wiener noise suppression of the segment when its estimated SNR (dB, speech-
         band energy of the segment over the noise floor) is below this; None never, inf always.
@@ -74,6 +78,7 @@ class AsrConfig:
     lw: float = 6.5
     beam: float = 1e-80
     wbeam: float = 1e-50
+    topn: int = 16
     comfort_noise_rms: float = 10.0
     denoise_below_db: float | None = 18.0
     british_variants: bool = False
@@ -86,7 +91,7 @@ class AsrConfig:
 
     def decoder_kwargs(self) -> dict:
         return dict(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL", dither=True, bestpath=False,
-                    lw=self.lw, beam=self.beam, wbeam=self.wbeam, **dict(self.decoder_options))
+                    lw=self.lw, beam=self.beam, wbeam=self.wbeam, topn=self.topn, **dict(self.decoder_options))
 
     def confidence(self, llr: float, frames: int) -> float:
         """Confidence in [0, 1] of a parse whose score is ``llr`` above the phone loop's."""
