@@ -23,9 +23,11 @@ below the middle of the top, the knuckle row across the robot's direction
 (and rolled). For an upright object (V vertical) every approach hint above
 is parallel to V and falls back to the side, and an upright object wider
 than the open hand cannot be enclosed from the side: the top modes take
-part in the search only for such objects (``wide_upright``: a jug, a
+part in the search for such objects (``wide_upright``: a jug, a
 paper-towel roll), where the fingers hook over the rim and the thumb closes
-on the outside.
+on the outside, and for low ones (``low_target``: fruit, a roll of tape
+lying flat), which the palm and the lower fingers cannot reach from the
+side without meeting the table.
 The planner evaluates the workspace/object intersection around every mode
 and keeps the best as D.
 """
@@ -66,6 +68,11 @@ TOP_BAND = 0.006  # m: target points this close to the highest point form its to
 UPRIGHT_COS = 0.866
 TOP_MIN_WIDTH = 2 * MAX_HALF_WIDTH + 0.02
 NUM_TOP_MODES = 2
+# A low target (its top under LOW_TOP m) is searched from straight above too: from the side the
+# palm and the lower fingers meet the table. Measured on the application experiment's fruit scenes
+# (seed 0, with the 0.3 pre-shape of sim.PREGRASP_MARGIN): 1 -> 2 of 10 plain, 1 -> 5 of 10 with the
+# lift check over three modes. Mugs (8.1 cm) and cans (8.2 cm) stay above it.
+LOW_TOP = 0.075
 
 
 @dataclass(frozen=True, eq=False)
@@ -222,8 +229,8 @@ def nominal_modes(features: ObjectFeatures, target: Target, base_position: np.nd
     (knuckle row along V) and its roll by 90 degrees (knuckle row across V).
     The grasp point ``g = (palm_x + r, 0, GRASP_Z)`` in the hand frame meets
     the grasp centre, ``r`` the depth of the object's seen face in front of
-    it along the palm normal (capped by the hand's opening). For a wide upright
-    target (:func:`wide_upright`) the last ``NUM_TOP_MODES`` are :func:`top_modes`.
+    it along the palm normal (capped by the hand's opening). For a wide upright or a
+    low target (:func:`top_search`) the last ``NUM_TOP_MODES`` are :func:`top_modes`.
     """
     v = np.asarray(features.feature_axis, dtype=float)
     c = grasp_center(features, target)
@@ -239,7 +246,7 @@ def nominal_modes(features: ObjectFeatures, target: Target, base_position: np.nd
             near = (c - target.points) @ R[:, 0]
             g = np.array([palm_x + float(np.clip(near.max(), 0.0, MAX_HALF_WIDTH)), 0.0, GRASP_Z])
             modes.append((c - R @ g, R, g))
-    return modes + top_modes(target, side, palm_x) if wide_upright(features, target) else modes
+    return modes + top_modes(target, side, palm_x) if top_search(features, target) else modes
 
 
 def top_modes(target: Target, side: np.ndarray, palm_x: float):
@@ -257,6 +264,17 @@ def top_modes(target: Target, side: np.ndarray, palm_x: float):
     R0 = np.stack([down, across, np.cross(down, across)], axis=1)
     g = np.array([palm_x + TOP_DEPTH, 0.0, GRASP_Z])
     return [(c_top - R @ g, R, g) for R in (R0, _roll(R0))]
+
+
+def top_search(features: ObjectFeatures, target: Target) -> bool:
+    """Whether the top modes join the search: a wide upright target (:func:`wide_upright`) or a
+    low one (:func:`low_target`)."""
+    return wide_upright(features, target) or low_target(target)
+
+
+def low_target(target: Target) -> bool:
+    """Whether the target's seen top lies below ``LOW_TOP`` (m above the table)."""
+    return float(target.points[:, 2].max()) < LOW_TOP
 
 
 def wide_upright(features: ObjectFeatures, target: Target) -> bool:

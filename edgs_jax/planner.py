@@ -14,8 +14,8 @@ The stages, as in the paper and ``design.md``; each is one call and timed:
 
 Shapes are static for a given ``PlannerConfig``: one compile serves every
 object and request (the field has a fixed node count, the obstacle cloud a
-fixed size), except that the nominal-pose search of a wide upright target
-(``dgcg.wide_upright``) has two more modes: a second compile of that stage.
+fixed size), except that the nominal-pose search of a wide upright or a low
+target (``dgcg.top_search``) has two more modes: a second compile of that stage.
 The persistent compilation cache keeps the compiled programs across
 processes.
 """
@@ -53,6 +53,8 @@ from edgs_jax.errors import InputError, NoGraspError, UnreachableError
 from edgs_jax.features import ObjectFeatures, extract_features
 from edgs_jax.objects.materials import MATERIALS
 from edgs_jax.scene import UR5_BASE_POSE
+from edgs_jax.sim import PREGRASP_MARGIN
+from edgs_jax.verify.protocol import BEND_DOFS
 from edgs_jax.tabletop_field import clutter_field
 from edgs_kernels.candidates import affordance, evaluate_batch
 from edgs_kernels.clutter import approach_table_clearance, clutter_clearance
@@ -219,14 +221,14 @@ def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int):
 @functools.lru_cache(maxsize=4)
 def _clearance_fn(n_sweep: int):
     """jit(clutter field, actions (N, 12), approach m) -> (N,) clearance from the other objects, (N,) height
-    above the table on the approach; the approach with the bending fingers open."""
+    above the table on the approach; the approach with the execution's pre-shape (``sim.PREGRASP_MARGIN``)."""
     hand = robots.inspire_hand()
     points = hand_points(hand, capsule_spacing=CLEARANCE_SPACING, box_spacing=2 * CLEARANCE_SPACING)
     wrist = wrist_points()
 
     def one(field, action, approach):
         h = action[6:]
-        h_open = h.at[:5].set(0.0)  # execution pre-shape: bending DOFs open, thumb rotation as closed
+        h_open = h.at[BEND_DOFS].set(jnp.clip(h[BEND_DOFS] - PREGRASP_MARGIN, 0.0, 1.0))  # the execution's pre-shape
         objects = clutter_clearance(hand, points, field, action[:6], h_open, h, approach, n_sweep, wrist)
         table = approach_table_clearance(hand, points, action[:6], h_open, approach, n_sweep, wrist)
         return objects, table

@@ -56,10 +56,15 @@ from edgs_kernels.ur5 import ur5_ik_nearest
 HOME_Q = np.array([4.989, -2.887, 1.142, 0.175, -1.571, 0.276])
 HAND_MAX_RATE = 1.0  # h units per second at speed 1 (about the RH56's 1 s full stroke)
 # Grasp execution (measured on the single-object experiment with plain servos, 44 trials: 43%
-# success with these, 9% with a 0.2 pre-shape margin and a 0.1 squeeze; the open pre-shape keeps the fingers off the
-# object on the approach, the firmer squeeze stops slip on the lift).
+# success with a fully open pre-shape and this squeeze, 9% with a 0.2 pre-shape margin and a 0.1
+# squeeze: the firmer squeeze stops slip on the lift). The pre-shape is the grasp's h with the
+# bending DOFs 0.3 more open, not fully open: a fully open thumb reaches several cm below the palm,
+# so a hand from above over a low object (a plum, 5 cm tall) meets the table on its approach.
+# Measured with the self-locking drives (seed 0): single object 63.6% fully open, 64.8% with 0.3
+# (no attempt got worse); fruit scenes of the application experiment 1 -> 2 of 10 (with the top
+# modes for low targets, dgcg.low_target; with the lift check over three modes 1 -> 5 of 10).
 SQUEEZE = 0.3  # h units the bending DOFs close past h
-PREGRASP_MARGIN = 1.0  # h units the bending DOFs open before the approach (1: fully open)
+PREGRASP_MARGIN = 0.3  # h units the bending DOFs open before the approach (1: fully open)
 # The RH56's DOFs are driven by small linear actuators (lead screws), which a load cannot drive
 # back: a DOF advances while its motor's force (capped at the force threshold) beats the load, and
 # stops, but does not give way, when it does not. Modelled as a ratchet on each DOF while it is

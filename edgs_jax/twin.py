@@ -6,7 +6,7 @@ envelope) into a second ``SimRobot``. Calling it on candidate actions
 (k, 12) runs, for each one, the last part of a simulated execution with
 ``sim.execute_grasp`` itself: the arm rests at the candidate's pre-grasp
 joints with the hand pre-shaped (``shift_bend(h, -PREGRASP_MARGIN)``: the
-bending DOFs open, the thumb rotation as in h), moves along the straight
+bending DOFs that much more open than h, the thumb rotation as in h), moves along the straight
 joint-space approach to the grasp joints (the IK branches the planner's
 motion takes from ``q_current``, ``dgr.grasp_joints``, at the planner's
 pre-grasp distance; timed as the execution times its approach), closes to h,

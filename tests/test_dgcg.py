@@ -1,5 +1,5 @@
-"""DGCG's nominal modes on MuJoCo-rendered scenes: which targets get the top modes, and where
-those modes put the hand.
+"""DGCG's nominal modes on MuJoCo-rendered scenes: which targets get the top modes (wide upright
+ones and low ones), and where those modes put the hand.
 
 Reference: the objects' own meshes (their known widths and heights), independent of the
 depth image the planner sees.
@@ -10,8 +10,8 @@ import pytest
 
 from edgs_jax import objects
 from edgs_jax.demo import upright
-from edgs_jax.dgcg import (NUM_TOP_MODES, TOP_DEPTH, TOP_MIN_WIDTH, min_width, nominal_modes, prepare_target,
-                           top_modes, wide_upright)
+from edgs_jax.dgcg import (LOW_TOP, NUM_TOP_MODES, TOP_DEPTH, TOP_MIN_WIDTH, low_target, min_width, nominal_modes,
+                           prepare_target, top_modes, top_search, wide_upright)
 from edgs_jax.features import extract_features
 from edgs_jax.planner import PlannerConfig, default_base_pose, plan_grasp
 from edgs_jax.scene import Scene, render_observation, settle_scene
@@ -93,3 +93,20 @@ def test_a_narrow_upright_target_is_not_searched_from_the_top():
     obj, obs, _, _ = _view("pringles_can")
     plan = plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu, config=CONFIG)
     assert np.asarray(rotvec_to_mat(plan.nominal[3:6]))[2, 0] > STRAIGHT_DOWN  # D is not a top mode
+
+
+@pytest.mark.parametrize("name, low", [
+    ("plum", True),          # 50 mm tall
+    ("strawberry", True),    # 32 mm
+    ("mug", False),          # 81 mm
+    ("pringles_can", False),  # 245 mm
+])
+def test_low_targets_are_searched_from_above_too(name, low):
+    obj, _, target, features = _view(name)
+    assert (obj.mesh.extents[2] < LOW_TOP) == low  # the mesh agrees
+    assert low_target(target) == low
+    assert top_search(features, target) == (low or wide_upright(features, target))
+    modes = nominal_modes(features, target, default_base_pose()[:3, 3], 0.01)
+    if low:
+        for _, R, _ in modes[-NUM_TOP_MODES:]:  # the top modes come last: the palm faces down
+            np.testing.assert_allclose(R[:, 0], [0.0, 0.0, -1.0], atol=1e-12)
