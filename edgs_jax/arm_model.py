@@ -11,8 +11,10 @@ frame k, so each geom's end points are expressed once in its DH frame
 - Boxes (the palm) become the capsule along their longest axis whose
   radius is the half-diagonal of the other two: it contains the box's
   cross-section; its caps reach past the box's ends by at most that radius.
-- The hand's geoms are taken at one hand configuration ``h`` (default open,
-  the pre-shape it travels in) and ride on DH frame 6 (the hand's root is
+- The hand's geoms are taken at one hand configuration ``h`` (default open:
+  an envelope of the pre-shape it travels in, whose bending DOFs are
+  ``sim.PREGRASP_MARGIN`` more open than the grasp's, the curled fingers
+  within the open hand's reach) and ride on DH frame 6 (the hand's root is
   the flange frame). Each finger's link capsules become the one capsule
   through their farthest end points (straight when open); the thumb's links
   (not in line) and the palm's boxes keep one capsule each; the knuckle

@@ -70,8 +70,11 @@ TOP_MIN_WIDTH = 2 * MAX_HALF_WIDTH + 0.02
 NUM_TOP_MODES = 2
 # A low target (its top under LOW_TOP m) is searched from straight above too: from the side the
 # palm and the lower fingers meet the table. Measured on the application experiment's fruit scenes
-# (seed 0, with the 0.3 pre-shape of sim.PREGRASP_MARGIN): 1 -> 2 of 10 plain, 1 -> 5 of 10 with the
-# lift check over three modes. Mugs (8.1 cm) and cans (8.2 cm) stay above it.
+# (seed 0, together with the 0.3 pre-shape of sim.PREGRASP_MARGIN): 1 -> 2 of 10 plain, 1 -> 5 of
+# 10 with the lift check over three modes. It takes in most fruit and vegetables and the flat
+# household items (sponge, remote, bowl, tape lying flat); mugs (8.1 cm) and cans (8.2 cm) stay
+# above it, apples, oranges (7.1-7.2 cm), aubergines and onions (7.6-7.8 cm) lie within a few mm
+# of it, where depth noise can decide.
 LOW_TOP = 0.075
 
 

@@ -218,6 +218,12 @@ def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int):
     return jax.jit(run)
 
 
+def approach_preshape(h: jax.Array) -> jax.Array:
+    """The hand the execution approaches with, for h (..., 6): the bending DOFs ``sim.PREGRASP_MARGIN``
+    more open (clipped at 0), the thumb rotation as in h (``sim.shift_bend(h, -PREGRASP_MARGIN)``)."""
+    return h.at[..., BEND_DOFS].set(jnp.clip(h[..., BEND_DOFS] - PREGRASP_MARGIN, 0.0, 1.0))
+
+
 @functools.lru_cache(maxsize=4)
 def _clearance_fn(n_sweep: int):
     """jit(clutter field, actions (N, 12), approach m) -> (N,) clearance from the other objects, (N,) height
@@ -228,7 +234,7 @@ def _clearance_fn(n_sweep: int):
 
     def one(field, action, approach):
         h = action[6:]
-        h_open = h.at[BEND_DOFS].set(jnp.clip(h[BEND_DOFS] - PREGRASP_MARGIN, 0.0, 1.0))  # the execution's pre-shape
+        h_open = approach_preshape(h)
         objects = clutter_clearance(hand, points, field, action[:6], h_open, h, approach, n_sweep, wrist)
         table = approach_table_clearance(hand, points, action[:6], h_open, approach, n_sweep, wrist)
         return objects, table

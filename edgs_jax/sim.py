@@ -62,7 +62,9 @@ HAND_MAX_RATE = 1.0  # h units per second at speed 1 (about the RH56's 1 s full 
 # so a hand from above over a low object (a plum, 5 cm tall) meets the table on its approach.
 # Measured with the self-locking drives (seed 0): single object 63.6% fully open, 64.8% with 0.3
 # (no attempt got worse); fruit scenes of the application experiment 1 -> 2 of 10 (with the top
-# modes for low targets, dgcg.low_target; with the lift check over three modes 1 -> 5 of 10).
+# modes for low targets, dgcg.low_target, the two together; with the lift check over three modes
+# 1 -> 5 of 10). Not checked by the planner: the partly closed fingers against the target itself on
+# the approach (its guarded approach and start check use the open hand); the lift check sees it.
 SQUEEZE = 0.3  # h units the bending DOFs close past h
 PREGRASP_MARGIN = 0.3  # h units the bending DOFs open before the approach (1: fully open)
 # The RH56's DOFs are driven by small linear actuators (lead screws), which a load cannot drive

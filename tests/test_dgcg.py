@@ -10,8 +10,8 @@ import pytest
 
 from edgs_jax import objects
 from edgs_jax.demo import upright
-from edgs_jax.dgcg import (LOW_TOP, NUM_TOP_MODES, TOP_DEPTH, TOP_MIN_WIDTH, low_target, min_width, nominal_modes,
-                           prepare_target, top_modes, top_search, wide_upright)
+from edgs_jax.dgcg import (APPROACHES, LOW_TOP, NUM_TOP_MODES, TOP_DEPTH, TOP_MIN_WIDTH, low_target, min_width,
+                           nominal_modes, prepare_target, top_modes, top_search, wide_upright)
 from edgs_jax.features import extract_features
 from edgs_jax.planner import PlannerConfig, default_base_pose, plan_grasp
 from edgs_jax.scene import Scene, render_observation, settle_scene
@@ -107,6 +107,8 @@ def test_low_targets_are_searched_from_above_too(name, low):
     assert low_target(target) == low
     assert top_search(features, target) == (low or wide_upright(features, target))
     modes = nominal_modes(features, target, default_base_pose()[:3, 3], 0.01)
+    side_modes = 2 * len(APPROACHES)  # each approach and its roll
+    assert len(modes) == side_modes + (NUM_TOP_MODES if low else 0)
     if low:
         for _, R, _ in modes[-NUM_TOP_MODES:]:  # the top modes come last: the palm faces down
             np.testing.assert_allclose(R[:, 0], [0.0, 0.0, -1.0], atol=1e-12)

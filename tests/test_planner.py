@@ -13,7 +13,8 @@ import pytest
 from edgs_jax import objects, robots
 from edgs_jax.dgr import ARM_CLUTTER_MARGIN, arm_clutter_clearance, grasp_joints, padded_cloud
 from edgs_jax.errors import InputError, NoGraspError, UnreachableError
-from edgs_jax.planner import PlannerConfig, default_base_pose, plan_grasp
+from edgs_jax.planner import PlannerConfig, approach_preshape, default_base_pose, plan_grasp
+from edgs_jax.sim import PREGRASP_MARGIN, shift_bend
 from edgs_jax.scene import ObjectPlacement, Scene, render_observation, settle_scene
 from edgs_kernels.stomp import StompConfig
 from edgs_kernels.ur5 import ur5_fk_frames
@@ -198,3 +199,12 @@ def test_a_verifier_that_passes_nothing_moves_the_search_to_the_next_mode(mug_vi
                        verifier=lambda a: calls.append(a) or np.zeros(len(a), bool))
     assert 1 < len(calls) <= 3 and not never.verified.any()
     np.testing.assert_array_equal(never.action, plain.action)  # nothing passed: the first mode's plan stays
+
+
+def test_the_approach_clearance_uses_the_executions_pre_shape():
+    # The planner checks the approach with the hand the execution travels in: one definition.
+    rng = np.random.default_rng(5)
+    h = rng.uniform(0.0, 1.0, size=(64, 6))
+    expected = np.stack([shift_bend(row, -PREGRASP_MARGIN) for row in h])
+    np.testing.assert_allclose(np.asarray(approach_preshape(jnp.asarray(h))), expected, atol=1e-12)
+    assert np.any(expected[:, :5] > 0.0)  # some pre-shapes are not fully open (margin < 1)

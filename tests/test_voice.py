@@ -17,6 +17,7 @@ from edgs_jax.errors import AudioDeviceError, InputError, NoSpeechError, Recogni
 from edgs_jax.voice import (
     DEFAULT_CONFIG,
     SAMPLE_RATE_HZ,
+    AsrConfig,
     Vocabulary,
     build_jsgf,
     capture_microphone,
@@ -391,3 +392,10 @@ def test_denoise_raises_the_snr():
     assert snr(enhance.denoise(noisy)) > snr(noisy) + 4.0
     flat = np.zeros(SAMPLE_RATE_HZ, np.int16)
     np.testing.assert_array_equal(enhance.denoise(flat), flat)
+
+
+def test_decoder_options_override_the_configs_fields():
+    cfg = AsrConfig(decoder_options=(("topn", 8), ("wip", 0.5)))
+    kwargs = cfg.decoder_kwargs()
+    assert kwargs["topn"] == 8 and kwargs["wip"] == 0.5
+    assert AsrConfig().decoder_kwargs()["topn"] == AsrConfig().topn

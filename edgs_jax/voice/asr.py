@@ -56,7 +56,8 @@ class AsrConfig:
     topn: Gaussians of the acoustic model scored per frame (pocketsphinx ``topn``, default 4).
         Measured with the rest of this config on 3 x 72 commands (seeds 0-2): 16 gives command
         accuracy 95.8% clean and 89.4% at 10 dB SNR against 94.4% and 85.6% with 4, the same
-        rejection of the negative controls, at about 1.5x the decode time.
+        rejection of the negative controls (the gate's llr_center/llr_width were set with 4 and
+        kept); decoding is slower (more Gaussians a frame; not timed on an idle machine).
     comfort_noise_rms: white noise (int16 LSB rms) added before decoding (seeded, deterministic).
     denoise_below_db: Wiener noise suppression of the segment when its estimated SNR (dB, speech-
         band energy of the segment over the noise floor) is below this; None never, inf always.
@@ -90,8 +91,9 @@ class AsrConfig:
     decoder_options: tuple = ()
 
     def decoder_kwargs(self) -> dict:
-        return dict(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL", dither=True, bestpath=False,
-                    lw=self.lw, beam=self.beam, wbeam=self.wbeam, topn=self.topn, **dict(self.decoder_options))
+        kwargs = dict(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL", dither=True, bestpath=False,
+                      lw=self.lw, beam=self.beam, wbeam=self.wbeam, topn=self.topn)
+        return {**kwargs, **dict(self.decoder_options)}  # decoder_options override the fields
 
     def confidence(self, llr: float, frames: int) -> float:
         """Confidence in [0, 1] of a parse whose score is ``llr`` above the phone loop's."""
