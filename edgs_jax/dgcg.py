@@ -281,8 +281,9 @@ def low_target(target: Target) -> bool:
 
 
 def wide_upright(features: ObjectFeatures, target: Target) -> bool:
-    """Whether the top modes join the search: V within 30 degrees of vertical and the solid's
-    least horizontal width (:func:`min_width`) at least ``TOP_MIN_WIDTH``."""
+    """Whether the target stands upright and wider than the open hand (one reason for the top modes,
+    :func:`top_search`): V within 30 degrees of vertical and the solid's least horizontal width
+    (:func:`min_width`) at least ``TOP_MIN_WIDTH``."""
     if abs(float(np.asarray(features.feature_axis, dtype=float)[2])) < UPRIGHT_COS:
         return False
     return min_width(target.solid[:, :2]) >= TOP_MIN_WIDTH

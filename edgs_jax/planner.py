@@ -54,7 +54,7 @@ from edgs_jax.features import ObjectFeatures, extract_features
 from edgs_jax.objects.materials import MATERIALS
 from edgs_jax.scene import UR5_BASE_POSE
 from edgs_jax.sim import PREGRASP_MARGIN
-from edgs_jax.verify.protocol import BEND_DOFS
+from edgs_jax.verify.protocol import shift_bend
 from edgs_jax.tabletop_field import clutter_field
 from edgs_kernels.candidates import affordance, evaluate_batch
 from edgs_kernels.clutter import approach_table_clearance, clutter_clearance
@@ -220,8 +220,8 @@ def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int):
 
 def approach_preshape(h: jax.Array) -> jax.Array:
     """The hand the execution approaches with, for h (..., 6): the bending DOFs ``sim.PREGRASP_MARGIN``
-    more open (clipped at 0), the thumb rotation as in h (``sim.shift_bend(h, -PREGRASP_MARGIN)``)."""
-    return h.at[..., BEND_DOFS].set(jnp.clip(h[..., BEND_DOFS] - PREGRASP_MARGIN, 0.0, 1.0))
+    more open (clipped at 0), the thumb rotation as in h."""
+    return shift_bend(h, -PREGRASP_MARGIN)
 
 
 @functools.lru_cache(maxsize=4)

@@ -49,7 +49,7 @@ from edgs_jax.drivers.ur import CB3_CONTROL_PERIOD, SafetyEnvelope
 from edgs_jax.errors import DriverError, InputError, SafetyEnvelopeError
 from edgs_jax.scene import ROBOT_PREFIX, RobotMount, Scene, SceneRenderer, build_scene
 from edgs_jax.verify.model import hand_joint_angles
-from edgs_jax.verify.protocol import BEND_DOFS
+from edgs_jax.verify.protocol import shift_bend
 from edgs_kernels.ur5 import ur5_ik_nearest
 
 # Flange at base (0.0, -0.40, 0.50), fingers down: beside the table, out of the overhead camera's view.
@@ -437,14 +437,6 @@ def _in_hand(robot: SimRobot, k: int) -> np.ndarray:
     """Target k's position in the hand frame (3,)."""
     T = robot.hand_pose()
     return T[:3, :3].T @ (robot.object_poses()[k, :3] - T[:3, 3])
-
-
-def shift_bend(h, delta: float) -> np.ndarray:
-    """h (6,) with its five bending DOFs moved by ``delta`` (clipped to [0, 1]; the thumb rotation kept):
-    the pre-shape is ``shift_bend(h, -PREGRASP_MARGIN)``, the squeeze ``shift_bend(h, SQUEEZE)``."""
-    out = np.array(h, dtype=float)
-    out[BEND_DOFS] = np.clip(out[BEND_DOFS] + delta, 0.0, 1.0)
-    return out
 
 
 def lift_trajectory(robot: SimRobot, lift: float, duration: float) -> tuple[np.ndarray, bool]:

@@ -110,13 +110,20 @@ def _walk_chunk(wrenches: jnp.ndarray, num_starts: int, budget: int):
     return jnp.transpose(walked, (2, 0, 1)), jnp.transpose(rows, (2, 0, 1)), jnp.transpose(weights, (2, 0, 1))
 
 
-def _chunked(fn, x: jnp.ndarray, chunk: int):
-    """fn over x (N, ...) in chunks of ``chunk`` rows (the last padded with copies of row 0); outputs (N, ...)."""
+def _padded(x: jnp.ndarray, chunk: int) -> tuple[jnp.ndarray, int]:
+    """(x (N, ...) padded with copies of row 0 to a multiple of the chunk, the chunk: min(chunk, N))."""
     n = x.shape[0]
     chunk = min(chunk, n)
     pad = (-n) % chunk
     if pad:
         x = jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])])
+    return x, chunk
+
+
+def _chunked(fn, x: jnp.ndarray, chunk: int):
+    """fn over x (N, ...) in chunks of ``chunk`` rows (the last padded with copies of row 0); outputs (N, ...)."""
+    n = x.shape[0]
+    x, chunk = _padded(x, chunk)
     chunks = x.reshape((-1, chunk) + x.shape[1:])
     if chunks.shape[0] == 1:
         out = jax.tree.map(lambda o: o[None], fn(chunks[0]))
@@ -134,11 +141,8 @@ def _leading_walks(wrenches: jnp.ndarray, count: jnp.ndarray, num_starts: int, b
     """
     n, k, _ = wrenches.shape
     dtype = wrenches.dtype
-    chunk = min(CHUNK, n)
-    pad = (-n) % chunk
-    if pad:
-        wrenches = jnp.concatenate([wrenches, jnp.broadcast_to(wrenches[:1], (pad, k, 6))])
-    size = n + pad
+    wrenches, chunk = _padded(wrenches, CHUNK)
+    size = wrenches.shape[0]
     out = (
         jnp.zeros((size, NUM_CANDIDATES - 1, 6), dtype),
         jnp.zeros((size, 2, CORRAL_SIZE), jnp.int32),

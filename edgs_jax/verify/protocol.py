@@ -51,6 +51,7 @@ import enum
 import math
 from dataclasses import dataclass, field
 
+import jax
 import numpy as np
 
 from edgs_jax.errors import InputError
@@ -143,13 +144,21 @@ class ProtocolSettings:
         return self.close_steps + len(self.directions) * self.hold_steps
 
 
+def shift_bend(h, delta: float):
+    """h (..., 6) with its five bending DOFs moved by ``delta``, clipped to [0, 1], the thumb rotation
+    kept: the pre-shapes (``delta`` < 0) and squeezes of verification, execution and the planner's
+    approach check. A JAX array (traced too) gives a JAX array; anything else a new float64 array."""
+    if isinstance(h, jax.Array):
+        return h.at[..., BEND_DOFS].set((h[..., BEND_DOFS] + delta).clip(0.0, 1.0))
+    out = np.array(h, dtype=np.float64)
+    out[..., BEND_DOFS] = np.clip(out[..., BEND_DOFS] + delta, 0.0, 1.0)
+    return out
+
+
 def hand_schedule(h: np.ndarray, settings: ProtocolSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(h_pre, h, h_squeeze), each (N, 6), for grasp configurations h (N, 6) in [0, 1]."""
     h = np.asarray(h, dtype=np.float64)
-    pre, squeeze = h.copy(), h.copy()
-    pre[:, BEND_DOFS] = np.clip(h[:, BEND_DOFS] - settings.pregrasp_margin, 0.0, 1.0)
-    squeeze[:, BEND_DOFS] = np.clip(h[:, BEND_DOFS] + settings.squeeze_delta, 0.0, 1.0)
-    return pre, h, squeeze
+    return shift_bend(h, -settings.pregrasp_margin), h, shift_bend(h, settings.squeeze_delta)
 
 
 def h_at_step(schedule: tuple[np.ndarray, np.ndarray, np.ndarray], step: np.ndarray,
