@@ -20,10 +20,11 @@ rejected (RecognitionError) rather than resolved to an object.
 Systems (ablation, each adds to the one before): free n-gram recognition;
 the command grammar over the scene's names (pocketsphinx defaults, every
 attribute word on every object); attributes bound to the scene's objects;
-comfort noise (no digital silence); wider beams; a tighter grammar (no
+comfort noise (no digital silence) instead of pocketsphinx's dither; wider beams; a tighter grammar (no
 position adjectives: "the left mug"); Wiener denoising below an estimated
-18 dB SNR; 16 instead of 4 Gaussians scored per frame (``topn``); the
-confidence gate (= ``DEFAULT_CONFIG``). Beside them, British
+18 dB SNR; 16 instead of 4 Gaussians scored per frame (``topn``); the raw
+segment decoded beside the denoised one, the more confident reading kept
+(``raw_alternative``); the confidence gate (= ``DEFAULT_CONFIG``). Beside them, British
 pronunciation variants on top of "+denoise" (tried; not in the default). For the
 default system a rejected command is also said once more (same voice, a
 different speed and noise draw): accuracy after one repeat.
@@ -59,15 +60,17 @@ RECOLOURS = ("red", "blue", "green", "yellow", "white", "black", "orange", "purp
 OUT_OF_GRAMMAR = ("what time is it in london", "turn off the lights in the kitchen",
                   "the weather will be sunny tomorrow", "i think we should go home now")
 _BASE = dict(lw=6.5, beam=1e-48, wbeam=7e-29, topn=4, comfort_noise_rms=0.0, denoise_below_db=None,
-             british_variants=False, position_adjectives=True, min_confidence=0.0)
+             raw_alternative=False, british_variants=False, position_adjectives=True, min_confidence=0.0,
+             decoder_options=(("dither", True),))  # pocketsphinx's defaults (dither on) up to "+comfort"
 _STEPS = [  # (system, what it adds), cumulative
     ("grammar", dict(bind=False)),
     ("+bound", dict(bind=True)),
-    ("+comfort", dict(comfort_noise_rms=DEFAULT_CONFIG.comfort_noise_rms)),
+    ("+comfort", dict(comfort_noise_rms=DEFAULT_CONFIG.comfort_noise_rms, decoder_options=())),  # instead of dither
     ("+beams", dict(beam=DEFAULT_CONFIG.beam, wbeam=DEFAULT_CONFIG.wbeam)),
     ("+tight", dict(position_adjectives=DEFAULT_CONFIG.position_adjectives)),
     ("+denoise", dict(denoise_below_db=DEFAULT_CONFIG.denoise_below_db)),
     ("+topn", dict(topn=DEFAULT_CONFIG.topn)),
+    ("+raw", dict(raw_alternative=DEFAULT_CONFIG.raw_alternative)),
     ("+gate", dict(min_confidence=DEFAULT_CONFIG.min_confidence)),
 ]
 SYSTEMS: dict = {"free": None}

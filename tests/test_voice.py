@@ -399,3 +399,42 @@ def test_decoder_options_override_the_configs_fields():
     kwargs = cfg.decoder_kwargs()
     assert kwargs["topn"] == 8 and kwargs["wip"] == 0.5
     assert AsrConfig().decoder_kwargs()["topn"] == AsrConfig().topn
+
+
+def _noisy_demo(snr_db: float = 10.0, seed: int = 3) -> np.ndarray:
+    return synth.add_noise(load_asr_audio(_demo_wav()), snr_db, "white", np.random.default_rng(seed))
+
+
+def test_low_snr_keeps_the_more_confident_of_the_denoised_and_raw_readings(vocab, monkeypatch):
+    import dataclasses
+
+    from edgs_jax.voice import asr
+
+    cfg = dataclasses.replace(DEFAULT_CONFIG, min_confidence=0.0)  # the gate is not under test here
+    noisy = _noisy_demo()
+    cap = capture_pcm(noisy)
+    segs, snr_db = asr._front_end(noisy, cap, cfg)
+    assert snr_db < cfg.denoise_below_db and [f for f, _ in segs] == ["denoised", "raw"]
+    np.testing.assert_array_equal(segs[1][1], asr._comfort(cap.pcm, cfg.comfort_noise_rms))
+    assert not np.array_equal(segs[0][1], segs[1][1])
+    readings, real = [], asr._read
+    monkeypatch.setattr(asr, "_read", lambda *a: readings.append(real(*a)) or readings[-1])
+    rec = recognize(noisy, vocab, config=cfg)
+    assert len(readings) == 2
+    best = max(readings, key=lambda r: r["confidence"])
+    assert (rec.text, rec.confidence, rec.nbest) == (best["text"], best["confidence"], best["nbest"])
+    readings.clear()
+    recognize(noisy, vocab, config=dataclasses.replace(cfg, raw_alternative=False))
+    assert len(readings) == 1
+    readings.clear()
+    clean = recognize(load_asr_audio(_demo_wav()), vocab, config=cfg)  # above the threshold: raw alone
+    assert clean.snr_db >= cfg.denoise_below_db and len(readings) == 1
+
+
+def test_decoding_does_not_depend_on_what_was_decoded_before(vocab):
+    clean = load_asr_audio(_demo_wav())  # pocketsphinx alone scores this 0.9953 first, 0.9929 after itself
+    first = recognize(clean, vocab)
+    recognize(_noisy_demo(), vocab)
+    recognize(clean, vocab)
+    again = recognize(clean, vocab)
+    assert (again.text, again.confidence) == (first.text, first.confidence)

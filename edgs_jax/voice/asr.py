@@ -13,10 +13,19 @@ free (n-gram) recogniser. Pipeline of :func:`recognize`:
 3. grammar decode (FSG search, wide beams) with pronunciations for words the
    bundled dictionary lacks (British variants optional);
 4. confidence: a log-likelihood ratio per frame of the best parse against a
-   free phone loop decoded on the same audio, through a sigmoid; below
-   ``min_confidence`` -> ``RecognitionError`` ("please repeat"). Free
-   recognition (no vocabulary) reports it but is never gated;
-5. fallback: if the grammar finds no complete parse, free recognition.
+   free phone loop decoded on the same audio, through a sigmoid. Where the
+   segment was denoised, the raw segment is decoded as well and the reading
+   with the higher confidence is kept (``raw_alternative``: the filter
+   removes noise but also distorts speech, and which of the two the acoustic
+   model explains better differs from utterance to utterance);
+5. gate: below ``min_confidence`` -> ``RecognitionError`` ("please repeat").
+   Free recognition (no vocabulary) reports the confidence but is never gated;
+6. fallback: if the grammar finds no complete parse, free recognition.
+
+Decoding is deterministic: pocketsphinx's dither is off (the comfort noise
+plays its part) and its feature state (the cepstral mean, which it otherwise
+carries from one utterance to the next) is reset before every decode, so the
+same audio gives the same text and confidence whatever was decoded before.
 
 Optional n-best (``nbest=k``): distinct alternatives from the word lattice
 (costs 2-10x the decode on a small CPU).
@@ -62,6 +71,10 @@ class AsrConfig:
     denoise_below_db: Wiener noise suppression of the segment when its estimated SNR (dB, speech-
         band energy of the segment over the noise floor) is below this; None never, inf always.
         Measured: it helps at 10 dB and hurts at 20 dB, so it is switched by the estimate.
+    raw_alternative: where the segment was denoised, also decode it raw and keep the reading with
+        the higher confidence (twice the decoding time on those segments). Measured at 10 dB SNR
+        over 6 x 72 commands (seeds 0-5): command accuracy 88.2% against 86.1% with the denoised
+        reading alone (seeds 0-2 90.7 / 88.9%; 3-5, held out while it was chosen, 85.6 / 83.3%).
     british_variants: add Southern British pronunciation variants of the grammar's words
         (measured on espeak-ng voices: no gain, slightly worse on held-out commands; off).
     position_adjectives: the grammar also allows "the left mug" (besides "the mug on the left").
@@ -82,6 +95,7 @@ class AsrConfig:
     topn: int = 16
     comfort_noise_rms: float = 10.0
     denoise_below_db: float | None = 18.0
+    raw_alternative: bool = True
     british_variants: bool = False
     position_adjectives: bool = False
     llr_center: float = -12.0
@@ -91,7 +105,7 @@ class AsrConfig:
     decoder_options: tuple = ()
 
     def decoder_kwargs(self) -> dict:
-        kwargs = dict(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL", dither=True, bestpath=False,
+        kwargs = dict(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL", dither=False, bestpath=False,
                       lw=self.lw, beam=self.beam, wbeam=self.wbeam, topn=self.topn)
         return {**kwargs, **dict(self.decoder_options)}  # decoder_options override the fields
 
@@ -196,6 +210,7 @@ class _Engine:
         """(text, score log_1.0001, frames) of the best complete parse ("" if none)."""
         d = self.decoder
         d.activate_search(search)
+        d.reinit_feat()  # the feature state (cepstral mean) from the config, not from the last utterance
         d.start_utt()
         d.process_raw(pcm.tobytes(), full_utt=True)
         d.end_utt()
@@ -281,42 +296,61 @@ def recognize(
     pcm = _as_pcm(audio)
     cap = audio if isinstance(audio, Capture) else capture_pcm(pcm, capture_params) if capture else None
     timings = {"capture": time.perf_counter() - t0}
-    seg, snr_db = _front_end(pcm, cap, config)
+    segs, snr_db = _front_end(pcm, cap, config)
     timings["frontend"] = time.perf_counter() - t0 - timings["capture"]
-    engine = _engine(config)
+    readings = []
+    for _front, seg in segs:
+        engine = _engine(config)
+        if vocabulary is None:
+            search = engine.free_search()
+        else:
+            engine.add_words(grammar_words(vocabulary), vocabulary.pronunciations)
+            search = engine.search(vocabulary.key(), build_jsgf(vocabulary, config.position_adjectives))
+        readings.append(_read(engine, search, seg, vocabulary, config, nbest, timings))
+    best = max(readings, key=lambda r: r["confidence"])  # the first (denoised) one on a tie
+    command = resolve_command(best["text"], vocabulary) if vocabulary is not None else None
+    return _finish(config, best["text"], best["confidence"], best["nbest"], command, cap, best["source"], snr_db,
+                   timings, t0, gate=vocabulary is not None)
+
+
+def _read(engine: _Engine, search: str, seg: np.ndarray, vocabulary, config: AsrConfig, nbest: int,
+          timings: dict) -> dict:
+    """One reading of ``seg``: the best parse (free fallback), its n-best and its confidence
+    against the phone loop; adds its stage times to ``timings``."""
     t1 = time.perf_counter()
-    if vocabulary is None:
-        search, source = engine.free_search(), "free"
-    else:
-        engine.add_words(grammar_words(vocabulary), vocabulary.pronunciations)
-        search = engine.search(vocabulary.key(), build_jsgf(vocabulary, config.position_adjectives))
-        source = "grammar"
     text, score, frames = engine.decode(search, seg)
+    source = "free" if vocabulary is None else "grammar"
     if not text and vocabulary is not None and config.free_fallback:
         (text, score, frames), source = engine.decode(engine.free_search(), seg), "free"
-    timings["decode"] = time.perf_counter() - t1
+    _add(timings, "decode", time.perf_counter() - t1)
     resolve = (lambda t: resolve_command(t, vocabulary).object) if vocabulary is not None else (lambda t: None)
     hyps = [Hypothesis(text, score, resolve(text))]
     if nbest > 0 and text:
         t2 = time.perf_counter()
         hyps += [Hypothesis(t, sc, resolve(t)) for t, sc in engine.alternatives(nbest, text)]
-        timings["nbest"] = time.perf_counter() - t2
+        _add(timings, "nbest", time.perf_counter() - t2)
     t3 = time.perf_counter()
     phone_score = engine.decode(engine.phone_search(), seg)[1]
-    timings["phone_loop"] = time.perf_counter() - t3
+    _add(timings, "phone_loop", time.perf_counter() - t3)
     conf = config.confidence(score - phone_score, frames) if text else 0.0
-    command = resolve_command(text, vocabulary) if vocabulary is not None else None
-    return _finish(config, text, conf, tuple(hyps), command, cap, source, snr_db, timings, t0,
-                   gate=vocabulary is not None)
+    return dict(text=text, confidence=conf, nbest=tuple(hyps), source=source)
 
 
-def _front_end(pcm: np.ndarray, cap: Capture | None, config: AsrConfig) -> tuple[np.ndarray, float]:
-    """The segment the decoder hears (denoised if its SNR is low, comfort noise) and its SNR estimate."""
+def _add(timings: dict, stage: str, seconds: float) -> None:
+    timings[stage] = timings.get(stage, 0.0) + seconds
+
+
+def _front_end(pcm: np.ndarray, cap: Capture | None, config: AsrConfig) -> tuple[list[tuple[str, np.ndarray]], float]:
+    """The (front end, segment) pairs the decoder hears and the segment's SNR estimate: the
+    denoised segment if its SNR is low (then also the raw one, if ``config.raw_alternative``),
+    else the raw one; each with comfort noise."""
     seg = cap.pcm if cap is not None else pcm
     snr_db = estimate_snr_db(pcm, seg, cap)
+    segs = [("raw", seg)]
     if config.denoise_below_db is not None and snr_db < config.denoise_below_db:
-        seg = enhance.denoise(seg, enhance.noise_psd(pcm))
-    return _comfort(seg, config.comfort_noise_rms), snr_db
+        denoised = ("denoised", enhance.denoise(seg, enhance.noise_psd(pcm)))
+        segs = [denoised] + (segs if config.raw_alternative else [])
+    return [(front, _comfort(s, config.comfort_noise_rms)) for front, s in segs], snr_db
 
 
 def _finish(config, text, conf, nbest, command, cap, source, snr_db, timings, t0, gate: bool) -> Recognition:
