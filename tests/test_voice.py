@@ -421,14 +421,15 @@ def test_low_snr_keeps_the_more_confident_of_the_denoised_and_raw_readings(vocab
     monkeypatch.setattr(asr, "_read", lambda *a: readings.append(real(*a)) or readings[-1])
     rec = recognize(noisy, vocab, config=cfg)
     assert len(readings) == 2
-    best = max(readings, key=lambda r: r["confidence"])
-    assert (rec.text, rec.confidence, rec.nbest) == (best["text"], best["confidence"], best["nbest"])
+    k = max(range(2), key=lambda i: readings[i]["confidence"])
+    assert (rec.text, rec.confidence, rec.nbest) == (readings[k]["text"], readings[k]["confidence"], readings[k]["nbest"])
+    assert rec.front_end == ("denoised", "raw")[k]
     readings.clear()
     recognize(noisy, vocab, config=dataclasses.replace(cfg, raw_alternative=False))
     assert len(readings) == 1
     readings.clear()
     clean = recognize(load_asr_audio(_demo_wav()), vocab, config=cfg)  # above the threshold: raw alone
-    assert clean.snr_db >= cfg.denoise_below_db and len(readings) == 1
+    assert clean.snr_db >= cfg.denoise_below_db and len(readings) == 1 and clean.front_end == "raw"
 
 
 def test_decoding_does_not_depend_on_what_was_decoded_before(vocab):

@@ -132,7 +132,8 @@ class Recognition:
     text: the recognised command. confidence: in [0, 1]. nbest: the best parse first, then
     distinct lattice alternatives if asked for. command: the parse of ``text`` (None without
     vocabulary). capture: the captured segment (None if capture was off). source: "grammar"
-    or "free". snr_db: the segment's estimated SNR (decides the denoising). timings: seconds per stage ("capture", "frontend", "decode", "nbest",
+    or "free". snr_db: the segment's estimated SNR (decides the denoising). front_end: the audio the
+    kept reading was decoded from, "raw" or "denoised". timings: seconds per stage ("capture", "frontend", "decode", "nbest",
     "phone_loop", "total").
     """
 
@@ -143,6 +144,7 @@ class Recognition:
     capture: Capture | None
     source: str
     snr_db: float = math.nan
+    front_end: str = "raw"
     timings: dict = field(default_factory=dict)
 
 
@@ -298,19 +300,17 @@ def recognize(
     timings = {"capture": time.perf_counter() - t0}
     segs, snr_db = _front_end(pcm, cap, config)
     timings["frontend"] = time.perf_counter() - t0 - timings["capture"]
-    readings = []
-    for _front, seg in segs:
-        engine = _engine(config)
-        if vocabulary is None:
-            search = engine.free_search()
-        else:
-            engine.add_words(grammar_words(vocabulary), vocabulary.pronunciations)
-            search = engine.search(vocabulary.key(), build_jsgf(vocabulary, config.position_adjectives))
-        readings.append(_read(engine, search, seg, vocabulary, config, nbest, timings))
+    engine = _engine(config)
+    if vocabulary is None:
+        search = engine.free_search()
+    else:
+        engine.add_words(grammar_words(vocabulary), vocabulary.pronunciations)
+        search = engine.search(vocabulary.key(), build_jsgf(vocabulary, config.position_adjectives))
+    readings = [dict(_read(engine, search, seg, vocabulary, config, nbest, timings), front_end=front)
+                for front, seg in segs]
     best = max(readings, key=lambda r: r["confidence"])  # the first (denoised) one on a tie
     command = resolve_command(best["text"], vocabulary) if vocabulary is not None else None
-    return _finish(config, best["text"], best["confidence"], best["nbest"], command, cap, best["source"], snr_db,
-                   timings, t0, gate=vocabulary is not None)
+    return _finish(config, best, command, cap, snr_db, timings, t0, gate=vocabulary is not None)
 
 
 def _read(engine: _Engine, search: str, seg: np.ndarray, vocabulary, config: AsrConfig, nbest: int,
@@ -353,10 +353,11 @@ def _front_end(pcm: np.ndarray, cap: Capture | None, config: AsrConfig) -> tuple
     return [(front, _comfort(s, config.comfort_noise_rms)) for front, s in segs], snr_db
 
 
-def _finish(config, text, conf, nbest, command, cap, source, snr_db, timings, t0, gate: bool) -> Recognition:
+def _finish(config, reading: dict, command, cap, snr_db, timings, t0, gate: bool) -> Recognition:
     timings["total"] = time.perf_counter() - t0
-    result = Recognition(text=text, confidence=conf, nbest=nbest, command=command, capture=cap,
-                         source=source, snr_db=snr_db, timings=timings)
+    text, conf = reading["text"], reading["confidence"]
+    result = Recognition(text=text, confidence=conf, nbest=reading["nbest"], command=command, capture=cap,
+                         source=reading["source"], snr_db=snr_db, front_end=reading["front_end"], timings=timings)
     if gate and conf < config.min_confidence:
         heard = f"heard {text!r}" if text else "heard nothing the grammar accepts"
         raise RecognitionError(
