@@ -64,7 +64,8 @@ class AsrConfig:
         noisy speech otherwise often ends with no complete parse).
     topn: Gaussians of the acoustic model scored per frame (pocketsphinx ``topn``, default 4).
         Measured with the rest of this config on 3 x 72 commands (seeds 0-2): 16 gives command
-        accuracy 95.8% clean and 89.4% at 10 dB SNR against 94.4% and 85.6% with 4, the same
+        accuracy 95.8% clean and 89.4% at 10 dB SNR against 94.4% and 85.6% with 4 (before
+        ``raw_alternative`` and the decoder's state reset), the same
         rejection of the negative controls (the gate's llr_center/llr_width were set with 4 and
         kept); decoding is slower (more Gaussians a frame; not timed on an idle machine).
     comfort_noise_rms: white noise (int16 LSB rms) added before decoding (seeded, deterministic).
