@@ -38,8 +38,8 @@ from edgs_jax.dgr import grasp_joints
 from edgs_jax.errors import DriverError, EdgsError, InputError, SafetyEnvelopeError
 from edgs_jax.execution import APPROACH_TIME, timed_leg
 from edgs_jax.planner import PlannerConfig
-from edgs_jax.sim import PREGRASP_MARGIN, CollisionMonitor, SimRobot, execute_grasp, shift_bend
-from edgs_jax.verify.protocol import ACTION_DIM
+from edgs_jax.sim import PREGRASP_MARGIN, CollisionMonitor, SimRobot, execute_grasp
+from edgs_jax.verify.protocol import ACTION_DIM, shift_bend
 
 
 @dataclass(frozen=True, eq=False)

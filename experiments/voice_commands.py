@@ -59,13 +59,12 @@ PLACES = {"on the left": "left", "on the right": "right", "in the middle": "midd
 RECOLOURS = ("red", "blue", "green", "yellow", "white", "black", "orange", "purple")
 OUT_OF_GRAMMAR = ("what time is it in london", "turn off the lights in the kitchen",
                   "the weather will be sunny tomorrow", "i think we should go home now")
-_BASE = dict(lw=6.5, beam=1e-48, wbeam=7e-29, topn=4, comfort_noise_rms=0.0, denoise_below_db=None,
-             raw_alternative=False, british_variants=False, position_adjectives=True, min_confidence=0.0,
-             decoder_options=(("dither", True),))  # pocketsphinx's defaults (dither on) up to "+comfort"
+_BASE = dict(lw=6.5, beam=1e-48, wbeam=7e-29, topn=4, comfort_noise_rms=0.0, dither=True, denoise_below_db=None,
+             raw_alternative=False, british_variants=False, position_adjectives=True, min_confidence=0.0)
 _STEPS = [  # (system, what it adds), cumulative
     ("grammar", dict(bind=False)),
     ("+bound", dict(bind=True)),
-    ("+comfort", dict(comfort_noise_rms=DEFAULT_CONFIG.comfort_noise_rms, decoder_options=())),  # instead of dither
+    ("+comfort", dict(comfort_noise_rms=DEFAULT_CONFIG.comfort_noise_rms, dither=DEFAULT_CONFIG.dither)),
     ("+beams", dict(beam=DEFAULT_CONFIG.beam, wbeam=DEFAULT_CONFIG.wbeam)),
     ("+tight", dict(position_adjectives=DEFAULT_CONFIG.position_adjectives)),
     ("+denoise", dict(denoise_below_db=DEFAULT_CONFIG.denoise_below_db)),

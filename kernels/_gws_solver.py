@@ -149,6 +149,7 @@ def _leading_walks(wrenches: jnp.ndarray, count: jnp.ndarray, num_starts: int, b
         jnp.zeros((size, 2, CORRAL_SIZE), dtype),
     )
     num_chunks = (count.astype(jnp.int32) + chunk - 1) // chunk
+    zero = jnp.zeros((), jnp.int32)
 
     def body(state):
         i, out = state
@@ -157,7 +158,6 @@ def _leading_walks(wrenches: jnp.ndarray, count: jnp.ndarray, num_starts: int, b
         new = _walk_chunk(block, num_starts, budget)
         return i + 1, tuple(jax.lax.dynamic_update_slice(o, v, at) for o, v in zip(out, new))
 
-    zero = jnp.zeros((), jnp.int32)
     _, out = jax.lax.while_loop(lambda s: s[0] < num_chunks, body, (zero, out))
     return tuple(o[:n] for o in out)
 

@@ -14,7 +14,8 @@ from edgs_jax import objects, robots
 from edgs_jax.dgr import ARM_CLUTTER_MARGIN, arm_clutter_clearance, grasp_joints, padded_cloud
 from edgs_jax.errors import InputError, NoGraspError, UnreachableError
 from edgs_jax.planner import PlannerConfig, approach_preshape, default_base_pose, plan_grasp
-from edgs_jax.sim import PREGRASP_MARGIN, shift_bend
+from edgs_jax.sim import PREGRASP_MARGIN
+from edgs_jax.verify.protocol import shift_bend
 from edgs_jax.scene import ObjectPlacement, Scene, render_observation, settle_scene
 from edgs_kernels.stomp import StompConfig
 from edgs_kernels.ur5 import ur5_fk_frames

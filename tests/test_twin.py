@@ -20,7 +20,8 @@ from edgs_jax.pipeline import VerifierLog, sim_verifier, verify_protocol
 from edgs_jax.scene import ObjectPlacement, Scene
 from edgs_jax.dgr import grasp_joints
 from edgs_jax.planner import PlannerConfig
-from edgs_jax.sim import PREGRASP_MARGIN, approach_path, execute_grasp, shift_bend
+from edgs_jax.sim import PREGRASP_MARGIN, approach_path, execute_grasp
+from edgs_jax.verify.protocol import shift_bend
 from edgs_jax.twin import LiftTwin
 from edgs_jax.verify import ProtocolSettings, build_verify_model
 from edgs_jax.verify.closing import power_grasp_action

@@ -22,8 +22,8 @@ free (n-gram) recogniser. Pipeline of :func:`recognize`:
    Free recognition (no vocabulary) reports the confidence but is never gated;
 6. fallback: if the grammar finds no complete parse, free recognition.
 
-Decoding is deterministic: pocketsphinx's dither is off (the comfort noise
-plays its part) and its feature state (the cepstral mean, which it otherwise
+Decoding is deterministic: pocketsphinx's dither is off (``dither``; the
+comfort noise plays its part) and its feature state (the cepstral mean, which it otherwise
 carries from one utterance to the next) is reset before every decode, so the
 same audio gives the same text and confidence whatever was decoded before.
 
@@ -68,7 +68,10 @@ class AsrConfig:
         ``raw_alternative`` and the decoder's state reset), the same
         rejection of the negative controls (the gate's llr_center/llr_width were set with 4 and
         kept); decoding is slower (more Gaussians a frame; not timed on an idle machine).
-    comfort_noise_rms: white noise (int16 LSB rms) added before decoding (seeded, deterministic).
+    comfort_noise_rms: white noise (int16 LSB rms) added before decoding (seeded by the clip, so
+        deterministic).
+    dither: pocketsphinx's own dither (random noise it adds to the samples; its default is on).
+        Off: the comfort noise does its job without the randomness.
     denoise_below_db: Wiener noise suppression of the segment when its estimated SNR (dB, speech-
         band energy of the segment over the noise floor) is below this; None never, inf always.
         Measured: it helps at 10 dB and hurts at 20 dB, so it is switched by the estimate.
@@ -95,6 +98,7 @@ class AsrConfig:
     wbeam: float = 1e-50
     topn: int = 16
     comfort_noise_rms: float = 10.0
+    dither: bool = False
     denoise_below_db: float | None = 18.0
     raw_alternative: bool = True
     british_variants: bool = False
@@ -106,7 +110,7 @@ class AsrConfig:
     decoder_options: tuple = ()
 
     def decoder_kwargs(self) -> dict:
-        kwargs = dict(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL", dither=False, bestpath=False,
+        kwargs = dict(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL", dither=self.dither, bestpath=False,
                       lw=self.lw, beam=self.beam, wbeam=self.wbeam, topn=self.topn)
         return {**kwargs, **dict(self.decoder_options)}  # decoder_options override the fields
 
@@ -307,17 +311,16 @@ def recognize(
     else:
         engine.add_words(grammar_words(vocabulary), vocabulary.pronunciations)
         search = engine.search(vocabulary.key(), build_jsgf(vocabulary, config.position_adjectives))
-    readings = [dict(_read(engine, search, seg, vocabulary, config, nbest, timings), front_end=front)
-                for front, seg in segs]
+    readings = [_read(engine, search, front, seg, vocabulary, config, nbest, timings) for front, seg in segs]
     best = max(readings, key=lambda r: r["confidence"])  # the first (denoised) one on a tie
     command = resolve_command(best["text"], vocabulary) if vocabulary is not None else None
     return _finish(config, best, command, cap, snr_db, timings, t0, gate=vocabulary is not None)
 
 
-def _read(engine: _Engine, search: str, seg: np.ndarray, vocabulary, config: AsrConfig, nbest: int,
+def _read(engine: _Engine, search: str, front: str, seg: np.ndarray, vocabulary, config: AsrConfig, nbest: int,
           timings: dict) -> dict:
-    """One reading of ``seg``: the best parse (free fallback), its n-best and its confidence
-    against the phone loop; adds its stage times to ``timings``."""
+    """One reading of ``seg`` (from the ``front`` end): the best parse (free fallback), its n-best
+    and its confidence against the phone loop; adds its stage times to ``timings``."""
     t1 = time.perf_counter()
     text, score, frames = engine.decode(search, seg)
     source = "free" if vocabulary is None else "grammar"
@@ -334,7 +337,7 @@ def _read(engine: _Engine, search: str, seg: np.ndarray, vocabulary, config: Asr
     phone_score = engine.decode(engine.phone_search(), seg)[1]
     _add(timings, "phone_loop", time.perf_counter() - t3)
     conf = config.confidence(score - phone_score, frames) if text else 0.0
-    return dict(text=text, confidence=conf, nbest=tuple(hyps), source=source)
+    return dict(text=text, confidence=conf, nbest=tuple(hyps), source=source, front_end=front)
 
 
 def _add(timings: dict, stage: str, seconds: float) -> None:
