@@ -254,16 +254,19 @@ def load_observation(rgb, depth, camera, what=("rgb", "depth", "camera")) -> tup
 
 
 def save_inputs(directory, observation: Observation, T_world_base=None) -> dict[str, Path]:
-    """Writes an observation as ``edgs grasp`` inputs: rgb.png, depth.npy (m), depth_mm.png, camera.json."""
+    """Writes an observation as ``edgs grasp`` inputs: rgb.png, depth.npy (m), depth_mm.png, camera.json.
+    The depth is the scene's (``Observation.scene_depth``: the robot's own pixels as no return), what the
+    system segmented and planned on, so the files reproduce the plan."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     h, w = observation.shape
-    mm = np.round(observation.depth / DEFAULT_DEPTH_SCALE)
+    depth = observation.scene_depth()
+    mm = np.round(depth / DEFAULT_DEPTH_SCALE)
     paths = {"rgb": write_png(d / "rgb.png", observation.rgb), "depth": d / "depth.npy",
              "depth_mm": write_png(d / "depth_mm.png", np.clip(mm, 0, 65535).astype(np.uint16)),
              "camera": write_json(d / "camera.json", camera_json(observation.K, observation.T_world_camera, w, h,
                                                                  T_world_base))}
-    np.save(paths["depth"], observation.depth.astype(np.float32))
+    np.save(paths["depth"], depth.astype(np.float32))
     return paths
 
 

@@ -133,8 +133,9 @@ def ground(text: str, observation: Observation, segmenter=None):
 
 def plan_request(observation: Observation, mask, *, mu=None, material=None, q_current=None, T_world_base=None,
                  config: PlannerConfig = PlannerConfig(), seed: int = 0, verifier=None) -> GraspPlan:
-    """``plan_grasp`` on an observation's depth image and camera (see ``edgs_jax.planner.plan_grasp``)."""
-    return plan_grasp(observation.depth, observation.K, observation.T_world_camera, mask, mu=mu, material=material,
+    """``plan_grasp`` on an observation's depth image (the robot's own pixels left out: ``scene_depth``) and
+    camera (see ``edgs_jax.planner.plan_grasp``)."""
+    return plan_grasp(observation.scene_depth(), observation.K, observation.T_world_camera, mask, mu=mu, material=material,
                       q_current=q_current, T_world_base=T_world_base, config=config, seed=seed, verifier=verifier)
 
 

@@ -240,7 +240,8 @@ class BuiltScene:
 
     object_body: (n,) body id of each placement. object_qpos: (n,) qpos
     address of each free joint. geom_instance: (ngeom,) instance id of every
-    geom (k + 1 for placement k, 0 otherwise).
+    geom (k + 1 for placement k, 0 otherwise). geom_robot: (ngeom,) bool, the
+    geoms of the robot's own bodies (names under ``ROBOT_PREFIX``).
     """
 
     scene: Scene
@@ -250,6 +251,12 @@ class BuiltScene:
     object_qpos: np.ndarray
     geom_instance: np.ndarray
     objects: list
+    geom_robot: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.geom_robot is None:
+            robot_body = np.array([self.model.body(b).name.startswith(ROBOT_PREFIX) for b in range(self.model.nbody)])
+            self.geom_robot = robot_body[self.model.geom_bodyid]
 
     @property
     def instance_names(self) -> dict[int, str]:
@@ -478,11 +485,12 @@ class SceneRenderer:
 
     def observe(self, segmentation: bool = True) -> Observation:
         """RGB, depth (metres along camera z, 0 = no return) and, if asked, ground-truth instance ids."""
-        rgb, depth, ids = self._render_gl(segmentation) if self._gl is not None else self._render_rays()
+        rgb, depth, ids, robot = self._render_gl() if self._gl is not None else self._render_rays()
         return Observation(rgb=rgb, depth=depth, K=self.K, T_world_camera=self.T_world_camera,
-                           segmentation=ids if segmentation else None, instance_names=self.built.instance_names)
+                           segmentation=ids if segmentation else None, instance_names=self.built.instance_names,
+                           robot_mask=robot if self.built.geom_robot.any() else None)
 
-    def _render_gl(self, segmentation: bool):
+    def _render_gl(self):
         m, d, r = self.built.model, self.built.data, self._gl
         r.update_scene(d, camera=CAMERA_NAME)
         rgb = r.render().copy()
@@ -491,15 +499,14 @@ class SceneRenderer:
         depth = r.render().astype(np.float32)
         r.disable_depth_rendering()
         depth[depth >= 0.999 * m.vis.map.zfar * m.stat.extent] = 0.0
-        ids = None
-        if segmentation:
-            r.enable_segmentation_rendering()
-            r.update_scene(d, camera=CAMERA_NAME)
-            seg = r.render()
-            r.disable_segmentation_rendering()
-            is_geom = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (seg[..., 0] >= 0)
-            ids = np.where(is_geom, self.built.geom_instance[np.clip(seg[..., 0], 0, None)], 0).astype(np.int32)
-        return rgb, depth, ids
+        r.enable_segmentation_rendering()  # ids always: the robot's own pixels come from them
+        r.update_scene(d, camera=CAMERA_NAME)
+        seg = r.render()
+        r.disable_segmentation_rendering()
+        is_geom = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (seg[..., 0] >= 0)
+        geom = np.clip(seg[..., 0], 0, None)
+        ids = np.where(is_geom, self.built.geom_instance[geom], 0).astype(np.int32)
+        return rgb, depth, ids, is_geom & self.built.geom_robot[geom]
 
     def _render_rays(self):
         m, d = self.built.model, self.built.data
@@ -518,9 +525,10 @@ class SceneRenderer:
         hit = geomid >= 0
         depth = np.where(hit, dist * unit_cam[:, 2], 0.0).astype(np.float32)
         ids = np.where(hit, self.built.geom_instance[np.clip(geomid, 0, None)], 0).astype(np.int32)
+        robot = hit & self.built.geom_robot[np.clip(geomid, 0, None)]
         rgb = self._lambert(geomid, normal, vec, hit)
         shape = (cam.height, cam.width)
-        return rgb.reshape(*shape, 3), depth.reshape(shape), ids.reshape(shape)
+        return rgb.reshape(*shape, 3), depth.reshape(shape), ids.reshape(shape), robot.reshape(shape)
 
     def _lambert(self, geomid, normal, view, hit) -> np.ndarray:
         m = self.built.model

@@ -155,3 +155,30 @@ def test_masked_cloud_errors(rendered):
         masked_cloud(obs, one)
     with pytest.raises(InputError, match="plane"):
         GeometricSegmenter(plane="guess").segment(obs)
+
+
+def test_the_robot_is_not_segmented_as_an_object():
+    """At its home pose the UR5's elbow shows in a corner of the frame: the renderer marks its pixels
+    (``robot_mask``, from the robot's geoms), the segmenter and the foreground leave them out, and
+    ``scene_depth`` has no return there; without the mask the elbow is a segment of its own."""
+    import dataclasses
+
+    from edgs_jax.sim import SimRobot
+
+    robot = SimRobot(S.Scene(objects=(S.ObjectPlacement("water_bottle", (0.05, -0.1, _rest("water_bottle"))),)))
+    try:
+        obs = robot.render()
+    finally:
+        robot.close()
+    assert obs.robot_mask is not None and obs.robot_mask.sum() > 100
+    assert not (obs.robot_mask & (obs.segmentation > 0)).any()
+    masks = GeometricSegmenter().segment(obs)
+    assert len(masks) == 1 and not (masks[0] & obs.robot_mask).any()
+    assert (masks[0] & (obs.segmentation == 1)).sum() > 0.9 * masks[0].sum()
+    assert not (foreground_mask(obs) & obs.robot_mask).any()
+    assert (obs.scene_depth()[obs.robot_mask] == 0).all() and (obs.depth[obs.robot_mask] > 0).all()
+    bare = GeometricSegmenter().segment(dataclasses.replace(obs, robot_mask=None))
+    assert any((m & obs.robot_mask).sum() > 0.5 * m.sum() for m in bare)
+    with pytest.raises(InputError, match="robot_mask"):
+        dataclasses.replace(obs, robot_mask=np.ones((3, 3), bool))
+    assert S.render_observation(S.Scene()).robot_mask is None  # no robot in the scene

@@ -133,6 +133,9 @@ class Observation:
     (H, W) int32 instance ids, 0 = table / background / robot, ``k`` = an
     object (ground truth; absent for real cameras). instance_names: id ->
     object name (``edgs_jax.objects`` name) of every id > 0 in the scene.
+    robot_mask: optional (H, W) bool, the pixels that show the robot itself
+    (a self-filter: its model at the current joints seen from the camera; the
+    simulation renders it). Segmenters leave these pixels out.
     """
 
     rgb: np.ndarray
@@ -141,6 +144,7 @@ class Observation:
     T_world_camera: np.ndarray
     segmentation: np.ndarray | None = None
     instance_names: Mapping[int, str] = field(default_factory=dict)
+    robot_mask: np.ndarray | None = None
 
     def __post_init__(self):
         rgb = np.asarray(self.rgb)
@@ -165,11 +169,21 @@ class Observation:
                 raise InputError(f"segmentation must be integer (H, W) = {depth.shape}, got {seg.shape} {seg.dtype}")
             object.__setattr__(self, "segmentation", seg.astype(np.int32, copy=False))
         object.__setattr__(self, "instance_names", dict(self.instance_names))
+        if self.robot_mask is not None:
+            robot = np.asarray(self.robot_mask)
+            if robot.shape != depth.shape or robot.dtype != bool:
+                raise InputError(f"robot_mask must be bool (H, W) = {depth.shape}, got {robot.shape} {robot.dtype}")
+            object.__setattr__(self, "robot_mask", robot)
 
     @property
     def shape(self) -> tuple[int, int]:
         """(H, W)."""
         return self.depth.shape
+
+    def scene_depth(self) -> np.ndarray:
+        """(H, W) depth with the robot's own pixels (``robot_mask``) as no return (0): the scene without
+        the robot, what segmentation, the target's neighbours and the motion planner's obstacles are made of."""
+        return self.depth if self.robot_mask is None else np.where(self.robot_mask, 0.0, self.depth).astype(np.float32)
 
     def points_world(self) -> np.ndarray:
         """(H, W, 3) world points of every pixel, NaN where depth is 0."""

@@ -54,12 +54,14 @@ def cloud_with_normals(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.nda
 
 
 def foreground_mask(obs: Observation, plane=None, min_height: float = 0.005) -> np.ndarray:
-    """(H, W) bool: pixels with depth more than ``min_height`` above the table ``plane`` (default z = 0)."""
+    """(H, W) bool: pixels with depth more than ``min_height`` above the table ``plane`` (default z = 0),
+    the robot's own pixels (``obs.robot_mask``) left out."""
     from edgs_jax.perception.plane import TABLE_PLANE
 
-    points = backproject(obs.depth, obs.K, obs.T_world_camera)
+    depth = obs.scene_depth()
+    points = backproject(depth, obs.K, obs.T_world_camera)
     height = (plane or TABLE_PLANE).height(np.nan_to_num(points, nan=0.0))
-    return (obs.depth > 0) & (height > min_height)
+    return (depth > 0) & (height > min_height)
 
 
 def check_mask(mask, shape: tuple[int, int], name: str = "mask") -> np.ndarray:

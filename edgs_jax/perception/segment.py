@@ -10,7 +10,8 @@
 GeometricSegmenter, step by step:
 1. World points and normals from depth; height above the table plane (the
    known plane z = 0, or a RANSAC estimate with ``plane="ransac"``);
-   foreground = pixels more than ``min_height`` above it.
+   foreground = pixels more than ``min_height`` above it, less the robot's
+   own pixels where the observation carries them (``robot_mask``).
 2. Geometric pieces: connected components of the foreground cut at 3-D
    gaps between 4-neighbours (more than ``gap_m`` + ``gap_px`` pixel
    footprints apart). Objects standing apart, or one in front of another,
@@ -109,6 +110,8 @@ class GeometricSegmenter:
         plane = self._plane(points, valid)
         height = np.where(valid, plane.height(np.nan_to_num(points)), -np.inf)
         fg = valid & (height > self.min_height)
+        if obs.robot_mask is not None:
+            fg &= ~obs.robot_mask  # the robot is not an object on the table
         (gap_h, crease_h), (gap_v, crease_v) = self._geometric_edges(points, normals, obs)
         col_h, col_v = self._color_edges(rgb2lab(obs.rgb))
         geometric, _ = ndimage.label(fg & ~_edge_pixels(gap_h, gap_v, fg.shape))
