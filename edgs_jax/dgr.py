@@ -5,6 +5,11 @@
   (the wrist backed off ``pregrasp_distance`` along minus the palm normal) and
   its grasp pose (closed-form IK, joint limits). The filter runs on every
   ranked candidate before the top 3 are taken, so the top 3 are reachable.
+  The lift counts too: from the grasp configuration (the branch the motion
+  takes from the current joints) the wrist must rise ``lift`` m straight up
+  on the same IK branch (no joint changing more than ``LIFT_MAX_JOINT_CHANGE``;
+  near the edge of the workspace the nearest solution of the lifted pose can
+  be another branch, a wrist flip the arm cannot make holding an object).
 - Arm clearance from the neighbours: at the pre-grasp and grasp joints (the
   IK branches the motion takes), the arm's links (not the hand, which the
   closing checks) against the other objects' cloud, for the best
@@ -43,6 +48,7 @@ OBSTACLE_VOXEL = 0.03  # m, thinning of the scene cloud
 HOME_FLANGE = (0.0, 0.0, 0.45)  # m above the table centre, fingers down: the default start
 APPROACH_STEPS = 10  # waypoints of the final approach from pre-grasp to grasp
 ARM_TABLE_MARGIN = 0.01  # m an IK branch's arm links must keep above the table
+LIFT_MAX_JOINT_CHANGE = 1.0  # rad: a joint changing more on the lift means the IK branch switched
 ARM_CLUTTER_MARGIN = 0.01  # m the arm's links keep from the neighbours at the pre-grasp and the grasp
 ARM_CHECKED = 64  # ranked candidates whose arm is checked against the neighbours (a fixed shape)
 CLUTTER_POINTS = 256  # fixed size of the neighbours' cloud the arm is checked against (one compile)
@@ -139,6 +145,19 @@ def reachable(actions: jnp.ndarray, T_world_base, distance: float) -> jnp.ndarra
     """(N,) bool: the UR5 reaches the pre-grasp and the grasp pose with its arm above the table
     (``grasp_joints`` from the zero configuration)."""
     return grasp_joints(actions, jnp.zeros(6, actions.dtype), T_world_base, distance)[2]
+
+
+def lift_continuous(actions: jnp.ndarray, q_current: jnp.ndarray, T_world_base, distance: float,
+                    lift: float) -> jnp.ndarray:
+    """(N,) bool: from the grasp configuration of actions (N, 12) (``grasp_joints`` from q_current (6,)),
+    the wrist pose raised ``lift`` m (world z) has an IK solution on the same branch (arm above the
+    table, no joint changing more than ``LIFT_MAX_JOINT_CHANGE`` rad), and so has the pose half-way."""
+    _, q_grasp, ok = grasp_joints(actions, q_current, T_world_base, distance)
+    for dz in (0.5 * lift, lift):
+        T = world_to_base(T_world_base, jax.vmap(action_pose)(actions.at[:, 2].add(dz)))
+        q_up, ok_up = jax.vmap(lambda T, q: ik_clear(T, q, T_world_base))(T, q_grasp)
+        ok = ok & ok_up & (jnp.max(jnp.abs(q_up - q_grasp), axis=-1) <= LIFT_MAX_JOINT_CHANGE)
+    return ok
 
 
 def grasp_joints(actions: jnp.ndarray, q_current: jnp.ndarray, T_world_base, distance: float):

@@ -44,6 +44,7 @@ from edgs_jax.dgr import (
     arm_clutter_clearance,
     choose_best,
     home_configuration,
+    lift_continuous,
     padded_cloud,
     plan_motions,
     reachable,
@@ -100,7 +101,9 @@ class PlannerConfig:
     one yields force closure. clutter_margin: m the hand and wrist keep from the
     other objects along that approach and when closed, table_margin: m the
     open hand keeps above the table on that approach (``kernels.clutter``);
-    clutter_sweep: samples of the approach it checks. top_k: candidates given to motion planning.
+    clutter_sweep: samples of the approach it checks. lift: m the wrist must be able to rise
+    straight up from the grasp on the same IK branch (the execution's lift; 0: not checked).
+    top_k: candidates given to motion planning.
     verify_top: how many ranked candidates a ``verifier`` checks (if given).
     verify_modes: how many nominal modes are sampled and checked in turn while
     none of a mode's checked candidates passes the ``verifier`` (1: only the first).
@@ -123,6 +126,7 @@ class PlannerConfig:
     table_margin: float = 0.0
     clutter_sweep: int = 5
     nominal_tries: int = 3
+    lift: float = 0.10
     top_k: int = 3
     verify_top: int = 16
     verify_modes: int = 1
@@ -271,6 +275,7 @@ def _motions_fn(distance: float, stomp: StompConfig):
 
 
 _reachable = jax.jit(reachable, static_argnums=2)
+_lift_continuous = jax.jit(lift_continuous, static_argnums=(3, 4))
 _arm_clutter_clearance = jax.jit(arm_clutter_clearance, static_argnums=3)
 
 
@@ -441,15 +446,19 @@ def plan_grasp(
                      table_m, blocked)
 
     def rank(mode: _Mode) -> np.ndarray:
-        """The force-closure candidates' indices, ranked: by epsilon, reachable only, those whose arm
-        comes near a neighbour last (among the best ARM_CHECKED; padded: a fixed shape)."""
+        """The force-closure candidates' indices, ranked: by epsilon, reachable only (the lift too), those
+        whose arm comes near a neighbour last (among the best ARM_CHECKED; padded: a fixed shape)."""
         fc, epsilon = np.asarray(mode.batch.force_closure), np.asarray(mode.batch.epsilon, dtype=float)
         reach = np.asarray(_reachable(mode.batch.action, jnp.asarray(T_world_base, f32), config.pregrasp_distance))
+        if config.lift > 0:
+            reach = reach & np.asarray(_lift_continuous(mode.batch.action, jnp.asarray(q_current, f32),
+                                                 jnp.asarray(T_world_base, f32), config.pregrasp_distance, config.lift))
         order = np.argsort(-np.where(fc, epsilon, -np.inf), kind="stable")[: int(fc.sum())]
         order = order[reach[order]]
         if len(order) == 0:
             raise UnreachableError(
-                f"none of the {int(fc.sum())} force-closure candidates is reachable by the UR5 from its base at "
+                f"none of the {int(fc.sum())} force-closure candidates is reachable by the UR5 (grasp, pre-grasp and lift) "
+                f"from its base at "
                 f"{np.round(T_world_base[:3, 3], 3).tolist()} (target centre {np.round(target.center, 3).tolist()})")
         head = order[:ARM_CHECKED]
         arm_clear = np.asarray(_arm_clutter_clearance(

@@ -209,3 +209,51 @@ def test_the_approach_clearance_uses_the_executions_pre_shape():
     expected = np.stack([shift_bend(row, -PREGRASP_MARGIN) for row in h])
     np.testing.assert_allclose(np.asarray(approach_preshape(jnp.asarray(h))), expected, atol=1e-12)
     assert np.any(expected[:, :5] > 0.0)  # some pre-shapes are not fully open (margin < 1)
+
+
+LIFT_IK_TOLERANCE = 1e-4  # m, the damped least-squares reference's flange position error
+
+
+def _dls_lift(q: np.ndarray, T_goal: np.ndarray, max_change: float, iters: int = 400) -> bool:
+    """Reference: damped least squares from q (6,) toward the flange pose T_goal (base frame), numpy FK and
+    a finite-difference Jacobian, joints kept within ``max_change`` of q; True if it gets there."""
+    from edgs_jax.drivers.ur import ur5_fk_frames as fk_numpy
+
+    def err(x):
+        T = fk_numpy(x)[-1]
+        rot = 0.5 * sum(np.cross(T[:3, k], T_goal[:3, k]) for k in range(3))
+        return np.concatenate([T_goal[:3, 3] - T[:3, 3], rot])
+
+    x = q.copy()
+    for _ in range(iters):
+        e = err(x)
+        if np.linalg.norm(e[:3]) < LIFT_IK_TOLERANCE and np.linalg.norm(e[3:]) < 1e-3:
+            return True
+        J = np.stack([(err(x) - err(x + 1e-6 * np.eye(6)[j])) / 1e-6 for j in range(6)], axis=1)
+        step = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), e)
+        x = np.clip(x + np.clip(step, -0.05, 0.05), q - max_change, q + max_change)
+    return False
+
+
+def test_a_grasp_whose_lift_switches_the_ik_branch_is_not_reachable():
+    """At the far edge of the workspace the 10 cm lift of this tomato grasp has no IK solution near the
+    grasp configuration (the nearest is a wrist flip: the execution's lift tripped the joint-speed limit);
+    4 cm has, and so has the same grasp 15 cm nearer the base. Reference: damped least squares."""
+    from edgs_jax.dgr import LIFT_MAX_JOINT_CHANGE, home_configuration, lift_continuous, world_to_base
+
+    T_base = default_base_pose()
+    far = np.r_[0.28633, 0.02164, 0.07804, 1.873, 0.47882, -1.84666, np.full(6, 0.3)]
+    actions = jnp.asarray(np.stack([far, far - np.r_[0.15, np.zeros(11)]]), jnp.float32)
+    q_home = jnp.asarray(home_configuration(T_base), jnp.float32)
+    args = (jnp.asarray(T_base, jnp.float32), CONFIG.pregrasp_distance)
+    assert np.asarray(lift_continuous(actions, q_home, *args, 0.10)).tolist() == [False, True]
+    assert np.asarray(lift_continuous(actions, q_home, *args, 0.04)).tolist() == [True, True]
+    _, q_grasp, ok = grasp_joints(actions, q_home, *args)
+    assert np.asarray(ok).all()
+    from edgs_jax.dgr import action_pose
+
+    for k, expected in enumerate([False, True]):
+        lifted = np.asarray(actions[k]).copy()
+        lifted[2] += 0.10
+        T_goal = np.asarray(world_to_base(jnp.asarray(T_base, jnp.float32), action_pose(jnp.asarray(lifted))), float)
+        assert _dls_lift(np.asarray(q_grasp[k], float), T_goal, LIFT_MAX_JOINT_CHANGE) == expected
