@@ -30,17 +30,21 @@ PALM_BOX = ((-0.028, -0.041, 0.0), (0.028, 0.041, 0.128))
 MAX_JOINT_SPEED = 1.0  # rad/s peak of the timed transfer (well under the UR5's 3.14)
 APPROACH_TIME = 1.5  # s for the final straight approach
 TRANSFER_TIME = 2.0  # s, shortest transfer to the pre-grasp
+TABLE_SLACK = 0.001  # m the envelope's table limit lies below the planner's: its float32 hand model and the
+# joint-space approach between checked poses against the envelope's exact palm box (a plan at the
+# planner's limit read 3.1 mm under the table there); deeper, the simulated table stops the hand
 
 Progress = Callable[[str, str], None]  # progress(stage, text)
 
-__all__ = ["PALM_BOX", "MAX_JOINT_SPEED", "APPROACH_TIME", "TRANSFER_TIME", "sim_envelope", "make_sim_robot",
+__all__ = ["PALM_BOX", "MAX_JOINT_SPEED", "APPROACH_TIME", "TRANSFER_TIME", "TABLE_SLACK", "sim_envelope", "make_sim_robot",
            "time_path", "timed_leg", "SimTrace", "execute_in_sim", "RobotExecution", "execute_on_robot"]
 
 
 def sim_envelope(T_world_base: np.ndarray, max_penetration: float) -> SafetyEnvelope:
-    """The simulated arm's ``SafetyEnvelope``: palm-only hand box, table limit at -max_penetration."""
+    """The simulated arm's ``SafetyEnvelope``: palm-only hand box, table limit at -(max_penetration
+    + ``TABLE_SLACK``)."""
     return SafetyEnvelope(T_world_base=tuple(map(tuple, np.asarray(T_world_base, float))), hand_box=PALM_BOX,
-                          min_height=-max_penetration)
+                          min_height=-(max_penetration + TABLE_SLACK))
 
 
 def make_sim_robot(scene: Scene, max_penetration: float = PlannerConfig().max_penetration, **kwargs) -> SimRobot:
