@@ -20,9 +20,13 @@
   hand against the table and the whole scene cloud, the target included:
   the pre-grasp stands clear of it), then a straight joint-space approach to
   the grasp configuration.
-- ``A_best = argmin sqrt(sum_k |dq_k|^2)`` over the collision-free top 3
-  (the paper's motion cost); if none is collision-free, the one with the
-  largest clearance.
+- ``A_best``: the paper takes ``argmin sqrt(sum_k |dq_k|^2)`` (the motion
+  cost) over the collision-free top 3. Here the best-ranked collision-free one
+  whose motion cost is within ``slack`` of the cheapest (the planner's
+  ``motion_slack``, 0.25; 0 is the paper's rule): the top 3's costs differ by
+  a few per cent, and trading the best grasp for them lost grasps (measured:
+  single object 63.6% against 55.7% on the same 88 attempts); if none is
+  collision-free, the one with the largest clearance.
 """
 
 from __future__ import annotations
@@ -220,13 +224,16 @@ def plan_motions(actions, q_current, T_world_base, obstacles, obstacles_valid, k
                    plans.costs.min_clearance, cost)
 
 
-def choose_best(motions: Motions) -> int:
-    """Index of A_best among the planned candidates (module docstring)."""
+def choose_best(motions: Motions, slack: float = 0.0) -> int:
+    """Index of A_best among the planned candidates, given best-ranked first (module docstring): the first
+    collision-free one whose motion cost is within ``slack`` (a fraction) of the cheapest; slack 0 is
+    the paper's argmin of the motion cost."""
     ok = np.asarray(motions.ik_ok)
     free = ok & np.asarray(motions.collision_free)
     cost = np.asarray(motions.motion_cost)
     if free.any():
-        return int(np.argmin(np.where(free, cost, np.inf)))
+        cheapest = np.min(np.where(free, cost, np.inf))
+        return int(np.argmax(free & (cost <= (1.0 + slack) * cheapest)))
     clearance = np.where(ok, np.asarray(motions.min_clearance), -np.inf)
     return int(np.argmax(clearance))
 

@@ -10,7 +10,7 @@ The stages, as in the paper and ``design.md``; each is one call and timed:
     ranked     = feasible force closure, by epsilon, reachable  # arm clear of the neighbours first
                                                                 # (optionally verified in simulation)
     motions    = IK + STOMP for the top 3                       # motion cost sqrt(sum |dq|^2)
-    best       = argmin motion cost                             # A_best
+    best       = best-ranked within motion_slack of the cheapest # A_best (0: the paper's argmin)
 
 Shapes are static for a given ``PlannerConfig``: one compile serves every
 object and request (the field has a fixed node count, the obstacle cloud a
@@ -103,7 +103,9 @@ class PlannerConfig:
     open hand keeps above the table on that approach (``kernels.clutter``);
     clutter_sweep: samples of the approach it checks. lift: m the wrist must be able to rise
     straight up from the grasp on the same IK branch (the execution's lift; 0: not checked).
-    top_k: candidates given to motion planning.
+    top_k: candidates given to motion planning. motion_slack: A_best is the best-ranked
+    collision-free one of them whose motion cost is within this fraction of the cheapest
+    (0: the paper's argmin of the motion cost; ``dgr.choose_best``).
     verify_top: how many ranked candidates a ``verifier`` checks (if given).
     verify_modes: how many nominal modes are sampled and checked in turn while
     none of a mode's checked candidates passes the ``verifier`` (1: only the first).
@@ -128,6 +130,7 @@ class PlannerConfig:
     nominal_tries: int = 3
     lift: float = 0.10
     top_k: int = 3
+    motion_slack: float = 0.25
     verify_top: int = 16
     verify_modes: int = 1
     stomp: StompConfig = StompConfig()
@@ -523,7 +526,7 @@ def plan_grasp(
         jnp.asarray(actions[top], f32), jnp.asarray(q_current, f32), T_world_base,
         jnp.asarray(obstacles[0], f32), jnp.asarray(obstacles[1]), k_motion)
     clock.lap("motion", motions.trajectory)
-    best = choose_best(motions)
+    best = choose_best(motions, config.motion_slack)
     clock.timings["total"] = sum(clock.timings.values())
     return GraspPlan(
         action=actions[top[best]],

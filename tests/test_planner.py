@@ -257,3 +257,19 @@ def test_a_grasp_whose_lift_switches_the_ik_branch_is_not_reachable():
         lifted[2] += 0.10
         T_goal = np.asarray(world_to_base(jnp.asarray(T_base, jnp.float32), action_pose(jnp.asarray(lifted))), float)
         assert _dls_lift(np.asarray(q_grasp[k], float), T_goal, LIFT_MAX_JOINT_CHANGE) == expected
+
+
+def test_a_best_is_the_best_ranked_grasp_within_the_motion_slack():
+    from edgs_jax.dgr import Motions, choose_best
+
+    def motions(cost, free, clearance=(0.0, 0.0, 0.0), ok=(True, True, True)):
+        return Motions(np.zeros((3, 2, 6)), 1, np.array(ok), np.array(free), np.array(clearance), np.array(cost))
+
+    all_free = (True, True, True)
+    assert choose_best(motions((0.63, 0.54, 1.53), all_free), 0.25) == 0  # 0.63 <= 1.25 * 0.54
+    assert choose_best(motions((0.63, 0.54, 1.53), all_free), 0.0) == 1  # the paper's argmin
+    assert choose_best(motions((1.0, 0.5, 0.6), all_free), 0.25) == 1
+    assert choose_best(motions((0.1, 0.6, 0.5), (False, True, True)), 0.25) == 1  # only collision-free ones
+    assert choose_best(motions((0.1, 0.6, 0.5), (False, False, False), (0.01, 0.03, 0.02)), 0.25) == 1
+    assert choose_best(motions((0.1, 0.9, 0.5), (True, True, True), ok=(False, True, True)), 0.25) == 2
+    assert PlannerConfig().motion_slack == 0.25
