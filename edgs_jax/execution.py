@@ -30,9 +30,10 @@ PALM_BOX = ((-0.028, -0.041, 0.0), (0.028, 0.041, 0.128))
 MAX_JOINT_SPEED = 1.0  # rad/s peak of the timed transfer (well under the UR5's 3.14)
 APPROACH_TIME = 1.5  # s for the final straight approach
 TRANSFER_TIME = 2.0  # s, shortest transfer to the pre-grasp
-TABLE_SLACK = 0.001  # m the envelope's table limit lies below the planner's: its float32 hand model and the
-# joint-space approach between checked poses against the envelope's exact palm box (a plan at the
-# planner's limit read 3.1 mm under the table there); deeper, the simulated table stops the hand
+TABLE_SLACK = 0.001  # m the envelope's table limit lies below the planner's: the planner checks its hand
+# model's points against the table, the envelope the corners of a box around the palm (PALM_BOX), which
+# stand out of the model by a few mm (a plan at the planner's 3 mm limit read 3.1 mm under the table at a
+# corner; one in clutter 4.5 mm); deeper, the simulated table stops the hand
 
 Progress = Callable[[str, str], None]  # progress(stage, text)
 
