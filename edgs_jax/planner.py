@@ -278,6 +278,7 @@ def _motions_fn(distance: float, stomp: StompConfig):
 
 
 _reachable = jax.jit(reachable, static_argnums=2)
+LIFT_CHUNK = 128  # force-closure candidates per lift check (padded: one compile)
 _lift_continuous = jax.jit(lift_continuous, static_argnums=(3, 4))
 _arm_clutter_clearance = jax.jit(arm_clutter_clearance, static_argnums=3)
 
@@ -453,9 +454,16 @@ def plan_grasp(
         whose arm comes near a neighbour last (among the best ARM_CHECKED; padded: a fixed shape)."""
         fc, epsilon = np.asarray(mode.batch.force_closure), np.asarray(mode.batch.epsilon, dtype=float)
         reach = np.asarray(_reachable(mode.batch.action, jnp.asarray(T_world_base, f32), config.pregrasp_distance))
-        if config.lift > 0:
-            reach = reach & np.asarray(_lift_continuous(mode.batch.action, jnp.asarray(q_current, f32),
-                                                 jnp.asarray(T_world_base, f32), config.pregrasp_distance, config.lift))
+        if config.lift > 0:  # the force-closure candidates only, in padded chunks (a fixed shape)
+            checked = np.flatnonzero(fc & reach)
+            lift_ok = np.zeros(len(reach), bool)
+            actions = np.asarray(mode.batch.action)
+            for start in range(0, len(checked), LIFT_CHUNK):
+                chunk = checked[start:start + LIFT_CHUNK]
+                lift_ok[chunk] = np.asarray(_lift_continuous(
+                    jnp.asarray(actions[np.resize(chunk, LIFT_CHUNK)], f32), jnp.asarray(q_current, f32),
+                    jnp.asarray(T_world_base, f32), config.pregrasp_distance, config.lift))[: len(chunk)]
+            reach = reach & lift_ok
         order = np.argsort(-np.where(fc, epsilon, -np.inf), kind="stable")[: int(fc.sum())]
         order = order[reach[order]]
         if len(order) == 0:
