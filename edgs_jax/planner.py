@@ -138,6 +138,10 @@ class PlannerConfig:
     def __post_init__(self):
         if self.verify_modes < 1:
             raise InputError(f"verify_modes must be >= 1 (1: only the first mode), got {self.verify_modes}")
+        if not self.motion_slack >= 0:
+            raise InputError(f"motion_slack must be >= 0 (0: the paper's argmin of the motion cost), got {self.motion_slack}")
+        if not self.lift >= 0:
+            raise InputError(f"lift must be >= 0 m (0: the lift is not checked), got {self.lift}")
 
 
 class _Mode(NamedTuple):

@@ -273,3 +273,7 @@ def test_a_best_is_the_best_ranked_grasp_within_the_motion_slack():
     assert choose_best(motions((0.1, 0.6, 0.5), (False, False, False), (0.01, 0.03, 0.02)), 0.25) == 1
     assert choose_best(motions((0.1, 0.9, 0.5), (True, True, True), ok=(False, True, True)), 0.25) == 2
     assert PlannerConfig().motion_slack == 0.25
+    with pytest.raises(InputError, match="motion_slack"):
+        PlannerConfig(motion_slack=-0.1)
+    with pytest.raises(InputError, match="lift"):
+        PlannerConfig(lift=float("nan"))
