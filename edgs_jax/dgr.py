@@ -232,8 +232,11 @@ def choose_best(motions: Motions, slack: float = 0.0) -> int:
     free = ok & np.asarray(motions.collision_free)
     cost = np.asarray(motions.motion_cost)
     if free.any():
-        cheapest = np.min(np.where(free, cost, np.inf))
-        return int(np.argmax(free & (cost <= (1.0 + slack) * cheapest)))
+        priced = free & np.isfinite(cost)
+        if not priced.any():
+            return int(np.argmax(free))
+        cheapest = np.min(cost[priced])
+        return int(np.argmax(priced & (cost <= (1.0 + slack) * cheapest)))
     clearance = np.where(ok, np.asarray(motions.min_clearance), -np.inf)
     return int(np.argmax(clearance))
 

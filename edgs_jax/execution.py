@@ -33,7 +33,7 @@ TRANSFER_TIME = 2.0  # s, shortest transfer to the pre-grasp
 TABLE_SLACK = 0.001  # m the envelope's table limit lies below the planner's: the planner checks its hand
 # model's points against the table, the envelope the corners of a box around the palm (PALM_BOX), which
 # stand out of the model by a few mm (a plan at the planner's 3 mm limit read 3.1 mm under the table at a
-# corner; one in clutter 4.5 mm); deeper, the simulated table stops the hand
+# corner). Deeper plans are still refused (one in clutter read 4.5 mm): the planner does not check the box
 
 Progress = Callable[[str, str], None]  # progress(stage, text)
 

@@ -102,7 +102,8 @@ class PlannerConfig:
     other objects along that approach and when closed, table_margin: m the
     open hand keeps above the table on that approach (``kernels.clutter``);
     clutter_sweep: samples of the approach it checks. lift: m the wrist must be able to rise
-    straight up from the grasp on the same IK branch (the execution's lift; 0: not checked).
+    straight up from the grasp on the same IK branch (keep it equal to the execution's lift,
+    0.10 m in ``sim.execute_grasp`` and the lift check's twin; 0: not checked).
     top_k: candidates given to motion planning. motion_slack: A_best is the best-ranked
     collision-free one of them whose motion cost is within this fraction of the cheapest
     (0: the paper's argmin of the motion cost; ``dgr.choose_best``).
@@ -287,6 +288,20 @@ _lift_continuous = jax.jit(lift_continuous, static_argnums=(3, 4))
 _arm_clutter_clearance = jax.jit(arm_clutter_clearance, static_argnums=3)
 
 
+def lift_reachable(actions: np.ndarray, indices: np.ndarray, q_current, T_world_base, config: PlannerConfig
+                   ) -> np.ndarray:
+    """(N,) bool: ``dgr.lift_continuous`` of actions (N, 12) at ``indices`` (the rest False), in padded
+    chunks of ``LIFT_CHUNK`` (a fixed shape: one compile)."""
+    f32 = jnp.float32
+    ok = np.zeros(len(actions), bool)
+    for start in range(0, len(indices), LIFT_CHUNK):
+        chunk = indices[start:start + LIFT_CHUNK]
+        ok[chunk] = np.asarray(_lift_continuous(
+            jnp.asarray(actions[np.resize(chunk, LIFT_CHUNK)], f32), jnp.asarray(q_current, f32),
+            jnp.asarray(T_world_base, f32), config.pregrasp_distance, config.lift))[: len(chunk)]
+    return ok
+
+
 def _palm_x() -> float:
     hand = robots.inspire_hand()
     return float(np.asarray(hand.site_pos)[hand.site_names.index("palm"), 0])
@@ -458,22 +473,15 @@ def plan_grasp(
         whose arm comes near a neighbour last (among the best ARM_CHECKED; padded: a fixed shape)."""
         fc, epsilon = np.asarray(mode.batch.force_closure), np.asarray(mode.batch.epsilon, dtype=float)
         reach = np.asarray(_reachable(mode.batch.action, jnp.asarray(T_world_base, f32), config.pregrasp_distance))
-        if config.lift > 0:  # the force-closure candidates only, in padded chunks (a fixed shape)
-            checked = np.flatnonzero(fc & reach)
-            lift_ok = np.zeros(len(reach), bool)
-            actions = np.asarray(mode.batch.action)
-            for start in range(0, len(checked), LIFT_CHUNK):
-                chunk = checked[start:start + LIFT_CHUNK]
-                lift_ok[chunk] = np.asarray(_lift_continuous(
-                    jnp.asarray(actions[np.resize(chunk, LIFT_CHUNK)], f32), jnp.asarray(q_current, f32),
-                    jnp.asarray(T_world_base, f32), config.pregrasp_distance, config.lift))[: len(chunk)]
-            reach = reach & lift_ok
+        if config.lift > 0:
+            reach = reach & lift_reachable(np.asarray(mode.batch.action), np.flatnonzero(fc & reach), q_current,
+                                           T_world_base, config)
         order = np.argsort(-np.where(fc, epsilon, -np.inf), kind="stable")[: int(fc.sum())]
         order = order[reach[order]]
         if len(order) == 0:
             raise UnreachableError(
-                f"none of the {int(fc.sum())} force-closure candidates is reachable by the UR5 (grasp, pre-grasp and lift) "
-                f"from its base at "
+                f"none of the {int(fc.sum())} force-closure candidates is reachable by the UR5 "
+                f"({'grasp, pre-grasp and lift' if config.lift > 0 else 'grasp and pre-grasp'}) from its base at "
                 f"{np.round(T_world_base[:3, 3], 3).tolist()} (target centre {np.round(target.center, 3).tolist()})")
         head = order[:ARM_CHECKED]
         arm_clear = np.asarray(_arm_clutter_clearance(

@@ -484,7 +484,8 @@ class SceneRenderer:
             self._gl = None
 
     def observe(self, segmentation: bool = True) -> Observation:
-        """RGB, depth (metres along camera z, 0 = no return) and, if asked, ground-truth instance ids."""
+        """RGB, depth (metres along camera z, 0 = no return), if asked the ground-truth instance ids, and
+        the robot's own pixels (``robot_mask``; None without a robot in the scene)."""
         rgb, depth, ids, robot = self._render_gl() if self._gl is not None else self._render_rays()
         return Observation(rgb=rgb, depth=depth, K=self.K, T_world_camera=self.T_world_camera,
                            segmentation=ids if segmentation else None, instance_names=self.built.instance_names,
@@ -504,7 +505,7 @@ class SceneRenderer:
         seg = r.render()
         r.disable_segmentation_rendering()
         is_geom = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (seg[..., 0] >= 0)
-        geom = np.clip(seg[..., 0], 0, None)
+        geom = np.where(is_geom, seg[..., 0], 0)  # ids of other object types (sites) are not geom ids
         ids = np.where(is_geom, self.built.geom_instance[geom], 0).astype(np.int32)
         return rgb, depth, ids, is_geom & self.built.geom_robot[geom]
 

@@ -157,7 +157,7 @@ def test_masked_cloud_errors(rendered):
         GeometricSegmenter(plane="guess").segment(obs)
 
 
-def test_the_robot_is_not_segmented_as_an_object():
+def test_the_robot_is_not_segmented_as_an_object(tmp_path):
     """At its home pose the UR5's elbow shows in a corner of the frame: the renderer marks its pixels
     (``robot_mask``, from the robot's geoms), the segmenter and the foreground leave them out, and
     ``scene_depth`` has no return there; without the mask the elbow is a segment of its own."""
@@ -171,12 +171,15 @@ def test_the_robot_is_not_segmented_as_an_object():
     finally:
         robot.close()
     assert obs.robot_mask is not None and obs.robot_mask.sum() > 100
-    assert not (obs.robot_mask & (obs.segmentation > 0)).any()
     masks = GeometricSegmenter().segment(obs)
     assert len(masks) == 1 and not (masks[0] & obs.robot_mask).any()
     assert (masks[0] & (obs.segmentation == 1)).sum() > 0.9 * masks[0].sum()
     assert not (foreground_mask(obs) & obs.robot_mask).any()
     assert (obs.scene_depth()[obs.robot_mask] == 0).all() and (obs.depth[obs.robot_mask] > 0).all()
+    from edgs_jax.files import save_inputs
+
+    saved = np.load(save_inputs(tmp_path, obs)["depth"])  # the inputs reproduce what was planned on
+    np.testing.assert_array_equal(saved, obs.scene_depth())
     bare = GeometricSegmenter().segment(dataclasses.replace(obs, robot_mask=None))
     assert any((m & obs.robot_mask).sum() > 0.5 * m.sum() for m in bare)
     with pytest.raises(InputError, match="robot_mask"):

@@ -273,7 +273,37 @@ def test_a_best_is_the_best_ranked_grasp_within_the_motion_slack():
     assert choose_best(motions((0.1, 0.6, 0.5), (False, False, False), (0.01, 0.03, 0.02)), 0.25) == 1
     assert choose_best(motions((0.1, 0.9, 0.5), (True, True, True), ok=(False, True, True)), 0.25) == 2
     assert PlannerConfig().motion_slack == 0.25
+    nan_cost = motions((0.5, float("nan"), 0.6), (False, True, True))
+    assert choose_best(nan_cost, 0.25) == 2 and choose_best(nan_cost, 0.0) == 2  # never the colliding one
+    assert choose_best(motions((float("nan"),) * 3, (False, True, True)), 0.25) == 1
     with pytest.raises(InputError, match="motion_slack"):
         PlannerConfig(motion_slack=-0.1)
     with pytest.raises(InputError, match="lift"):
         PlannerConfig(lift=float("nan"))
+
+
+def test_the_chunked_lift_check_equals_the_whole_batch():
+    """``planner.lift_reachable`` (padded chunks of LIFT_CHUNK over the given indices) against
+    ``dgr.lift_continuous`` on the whole batch: 300 random grasps over the table, all of them (three
+    chunks, the last partial), every other one, and none."""
+    from edgs_jax.dgr import home_configuration, lift_continuous
+    from edgs_jax.planner import LIFT_CHUNK, lift_reachable
+
+    rng = np.random.default_rng(0)
+    n = 300
+    assert n > 2 * LIFT_CHUNK and n % LIFT_CHUNK
+    rotvec = rng.normal(size=(n, 3))
+    rotvec *= (rng.uniform(0, np.pi, n) / np.linalg.norm(rotvec, axis=1))[:, None]
+    pos = np.c_[rng.uniform(-0.1, 0.35, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0.05, 0.25, n)]
+    actions = np.c_[pos, rotvec, np.full((n, 6), 0.3)].astype(np.float32)
+    T_base = default_base_pose()
+    q = home_configuration(T_base)
+    full = np.asarray(lift_continuous(jnp.asarray(actions), jnp.asarray(q, jnp.float32), jnp.asarray(T_base, jnp.float32),
+                                      CONFIG.pregrasp_distance, CONFIG.lift))
+    assert 0 < full.sum() < n  # both verdicts occur
+    for idx in (np.arange(n), np.arange(0, n, 2), np.arange(0)):
+        got = lift_reachable(actions, idx, q, T_base, CONFIG)
+        expected = np.zeros(n, bool)
+        expected[idx] = full[idx]
+        np.testing.assert_array_equal(got, expected)
+

@@ -181,3 +181,10 @@ def test_grasp_that_closes_on_air_is_missed(robot, can):
     record = execute_grasp(robot, _grasp_trajectory(robot, action), robot.control_period, action[6:], hold=0.2)
     assert not record.success and record.cause == "missed"
     assert math.isclose(record.lift_height, 0.0, abs_tol=2e-3)
+
+
+def test_the_simulated_envelope_lies_table_slack_below_the_planners_limit():
+    from edgs_jax.execution import PALM_BOX, TABLE_SLACK, sim_envelope
+
+    env = sim_envelope(np.eye(4), 0.003)
+    assert env.min_height == pytest.approx(-(0.003 + TABLE_SLACK)) and env.hand_box == PALM_BOX

@@ -107,7 +107,7 @@ class GeometricSegmenter:
 
     def segment(self, obs: Observation) -> list[np.ndarray]:
         points, normals, valid = cloud_with_normals(obs)
-        plane = self._plane(points, valid)
+        plane = self._plane(points, valid if obs.robot_mask is None else valid & ~obs.robot_mask)
         height = np.where(valid, plane.height(np.nan_to_num(points)), -np.inf)
         fg = valid & (height > self.min_height)
         if obs.robot_mask is not None:
