@@ -37,8 +37,8 @@ TABLE_SLACK = 0.001  # m the envelope's table limit lies below the planner's: th
 
 Progress = Callable[[str, str], None]  # progress(stage, text)
 
-__all__ = ["PALM_BOX", "MAX_JOINT_SPEED", "APPROACH_TIME", "TRANSFER_TIME", "TABLE_SLACK", "sim_envelope", "make_sim_robot",
-           "time_path", "timed_leg", "SimTrace", "execute_in_sim", "RobotExecution", "execute_on_robot"]
+__all__ = ["PALM_BOX", "MAX_JOINT_SPEED", "APPROACH_TIME", "TRANSFER_TIME", "TABLE_SLACK", "sim_envelope",
+           "make_sim_robot", "time_path", "timed_leg", "SimTrace", "execute_in_sim", "RobotExecution", "execute_on_robot"]
 
 
 def sim_envelope(T_world_base: np.ndarray, max_penetration: float) -> SafetyEnvelope:

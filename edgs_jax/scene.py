@@ -251,12 +251,7 @@ class BuiltScene:
     object_qpos: np.ndarray
     geom_instance: np.ndarray
     objects: list
-    geom_robot: np.ndarray | None = None
-
-    def __post_init__(self):
-        if self.geom_robot is None:
-            robot_body = np.array([self.model.body(b).name.startswith(ROBOT_PREFIX) for b in range(self.model.nbody)])
-            self.geom_robot = robot_body[self.model.geom_bodyid]
+    geom_robot: np.ndarray
 
     @property
     def instance_names(self) -> dict[int, str]:
@@ -341,7 +336,8 @@ def build_scene(scene: Scene, catalog: Catalog | None = None) -> BuiltScene:
     geom_instance = np.zeros(model.ngeom, dtype=np.int32)
     for k, b in enumerate(bodies):
         geom_instance[model.geom_bodyid == b] = k + 1
-    built = BuiltScene(scene, model, data, bodies, qpos, geom_instance, objs)
+    robot_body = np.array([model.body(b).name.startswith(ROBOT_PREFIX) for b in range(model.nbody)])
+    built = BuiltScene(scene, model, data, bodies, qpos, geom_instance, objs, robot_body[model.geom_bodyid])
     built.reset()
     return built
 
@@ -486,12 +482,14 @@ class SceneRenderer:
     def observe(self, segmentation: bool = True) -> Observation:
         """RGB, depth (metres along camera z, 0 = no return), if asked the ground-truth instance ids, and
         the robot's own pixels (``robot_mask``; None without a robot in the scene)."""
-        rgb, depth, ids, robot = self._render_gl() if self._gl is not None else self._render_rays()
+        has_robot = bool(self.built.geom_robot.any())
+        rgb, depth, ids, robot = (self._render_gl(segmentation or has_robot) if self._gl is not None
+                                  else self._render_rays())
         return Observation(rgb=rgb, depth=depth, K=self.K, T_world_camera=self.T_world_camera,
                            segmentation=ids if segmentation else None, instance_names=self.built.instance_names,
-                           robot_mask=robot if self.built.geom_robot.any() else None)
+                           robot_mask=robot if has_robot else None)
 
-    def _render_gl(self):
+    def _render_gl(self, ids: bool):
         m, d, r = self.built.model, self.built.data, self._gl
         r.update_scene(d, camera=CAMERA_NAME)
         rgb = r.render().copy()
@@ -500,14 +498,16 @@ class SceneRenderer:
         depth = r.render().astype(np.float32)
         r.disable_depth_rendering()
         depth[depth >= 0.999 * m.vis.map.zfar * m.stat.extent] = 0.0
-        r.enable_segmentation_rendering()  # ids always: the robot's own pixels come from them
+        if not ids:  # the segmentation pass gives the instance ids and the robot's own pixels
+            return rgb, depth, None, None
+        r.enable_segmentation_rendering()
         r.update_scene(d, camera=CAMERA_NAME)
         seg = r.render()
         r.disable_segmentation_rendering()
         is_geom = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (seg[..., 0] >= 0)
         geom = np.where(is_geom, seg[..., 0], 0)  # ids of other object types (sites) are not geom ids
-        ids = np.where(is_geom, self.built.geom_instance[geom], 0).astype(np.int32)
-        return rgb, depth, ids, is_geom & self.built.geom_robot[geom]
+        instance = np.where(is_geom, self.built.geom_instance[geom], 0).astype(np.int32)
+        return rgb, depth, instance, is_geom & self.built.geom_robot[geom]
 
     def _render_rays(self):
         m, d = self.built.model, self.built.data

@@ -107,11 +107,11 @@ class GeometricSegmenter:
 
     def segment(self, obs: Observation) -> list[np.ndarray]:
         points, normals, valid = cloud_with_normals(obs)
-        plane = self._plane(points, valid if obs.robot_mask is None else valid & ~obs.robot_mask)
+        if obs.robot_mask is not None:
+            valid = valid & ~obs.robot_mask  # the robot is neither table nor an object on it
+        plane = self._plane(points, valid)
         height = np.where(valid, plane.height(np.nan_to_num(points)), -np.inf)
         fg = valid & (height > self.min_height)
-        if obs.robot_mask is not None:
-            fg &= ~obs.robot_mask  # the robot is not an object on the table
         (gap_h, crease_h), (gap_v, crease_v) = self._geometric_edges(points, normals, obs)
         col_h, col_v = self._color_edges(rgb2lab(obs.rgb))
         geometric, _ = ndimage.label(fg & ~_edge_pixels(gap_h, gap_v, fg.shape))
