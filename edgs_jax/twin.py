@@ -18,7 +18,10 @@ lifts ``lift`` m and holds ``hold`` s. The verdict and its causes are
 Where it differs from execution: the transfer to the pre-grasp is not
 simulated (the arm starts there, at rest, so without the transfer's
 tracking lag; a robot placed there touching the table or a neighbour counts
-as a collision), and the hold is shorter by default (1 s, execution 2 s).
+as a collision). The hold is the execution's (``HOLD_TIME``, 2 s): grasps that
+creep in the hand drop 1 to 1.7 s into it (single object, seed 0: tape/3,
+tape/6, cleanser_bottle/3, spray_bottle/2 passed a 1 s hold and failed the
+execution's 2 s).
 It needs what the scene holds: the objects' meshes, masses and friction,
 i.e. a physics model of the world; the planner's own model is the depth
 image.
@@ -38,7 +41,7 @@ from edgs_jax.dgr import grasp_joints
 from edgs_jax.errors import DriverError, EdgsError, InputError, SafetyEnvelopeError
 from edgs_jax.execution import APPROACH_TIME, timed_leg
 from edgs_jax.planner import PlannerConfig
-from edgs_jax.sim import PREGRASP_MARGIN, CollisionMonitor, SimRobot, execute_grasp
+from edgs_jax.sim import HOLD_TIME, PREGRASP_MARGIN, CollisionMonitor, SimRobot, execute_grasp
 from edgs_jax.verify.protocol import ACTION_DIM, shift_bend
 
 
@@ -81,7 +84,7 @@ class LiftTwin:
     now). pregrasp_distance: m, the planner's (``PlannerConfig``).
     """
 
-    def __init__(self, robot: SimRobot, target: int, q_current=None, lift: float = 0.10, hold: float = 1.0,
+    def __init__(self, robot: SimRobot, target: int, q_current=None, lift: float = 0.10, hold: float = HOLD_TIME,
                  close_time: float = 1.0, lift_time: float = 1.0, min_lift_fraction: float = 0.8,
                  pregrasp_distance: float = PlannerConfig().pregrasp_distance):
         n_obj = len(robot.built.object_body)

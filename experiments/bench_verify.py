@@ -226,7 +226,7 @@ def bench_lift(obj, n: int, seed: int, nthread: int) -> dict:
     scene = Scene(objects=(ObjectPlacement(obj.name, tuple(map(float, T[:3, 3])),
                                            (float(quat[3]), *map(float, quat[:3]))),))
     robot = make_sim_robot(scene)
-    twin = LiftTwin(robot, 0, hold=2.0)
+    twin = LiftTwin(robot, 0)  # the execution's hold (HOLD_TIME)
     twin.run(actions[:1])  # JIT of the grasp joints and the lift IK
     lift, t_lift = _timed(lambda: twin.run(actions))
     twin.close()

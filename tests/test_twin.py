@@ -51,7 +51,7 @@ def _power_grasp(robot, can) -> np.ndarray:
 def _executed(robot, action):
     path, ok = approach_path(robot, action)
     assert ok
-    return execute_grasp(robot, path, robot.control_period, action[6:], hold=1.0)
+    return execute_grasp(robot, path, robot.control_period, action[6:])  # the twin's hold (HOLD_TIME)
 
 
 def test_verdicts_match_the_execution(robot, can):
