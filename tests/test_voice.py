@@ -307,6 +307,19 @@ def test_resolve_command():
     assert resolve_command("give me the blue thing", v).objects == ()
 
 
+def test_a_command_is_underspecified_where_the_scene_holds_look_alikes(vocab):
+    from edgs_jax.voice.resolve import underspecified
+
+    def under(text):
+        return underspecified(resolve_command(text, vocab), vocab)
+
+    assert under("give me the mug") and under("give me that") and under("hand me the cup")  # red / blue mug
+    assert not under("give me the red mug") and not under("the mug on the left")
+    assert not under("the second mug from the right") and not under("pass me the pitcher")
+    unbound = Vocabulary.from_names(["mug", "pitcher"])  # no scene colours: nothing to tell apart
+    assert not underspecified(resolve_command("give me the mug", unbound), unbound)
+
+
 # --- recognition ----------------------------------------------------------------------------
 
 
@@ -439,3 +452,60 @@ def test_decoding_does_not_depend_on_what_was_decoded_before(vocab):
     recognize(clean, vocab)
     again = recognize(clean, vocab)
     assert (again.text, again.confidence) == (first.text, first.confidence)
+
+
+def test_scene_rescoring_takes_the_first_alternative_that_picks_one_object(vocab):
+    """The best parse names the mug of a scene with a red and a blue one and no colour: the lattice's
+    first alternative that picks one object and is a whole sentence of the grammar, within the margin,
+    replaces it; beyond the margin, or with rescoring off, the best parse stays. The engine's decodes
+    are stubbed (the logic is under test); whole sentences are told by pocketsphinx's FSG of the grammar."""
+    import dataclasses
+
+    from pocketsphinx import Decoder
+
+    from edgs_jax.voice import asr
+
+    fsg = Decoder(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL").parse_jsgf(build_jsgf(vocab))
+    frames = 100
+    alternatives = [("give me the cup", -1050.0), ("give me the red mug from the", -1100.0),  # a partial path
+                    ("give me the blue mug", -1200.0), ("give me the red mug", -1300.0)]
+
+    class Engine:
+        def decode(self, search, pcm):
+            return ("give me the mug", -1000.0, frames) if search == "grammar" else ("", -5000.0, frames)
+
+        def alternatives(self, n, best, keep=None):
+            return [a for a in alternatives if keep is None or keep(a[0])][:n]
+
+        def accepts(self, search, text):
+            return fsg.accept(text)
+
+        def phone_search(self):
+            return "phones"
+
+        def free_search(self):
+            return "free"
+
+    def read(config):
+        return asr._read(Engine(), "grammar", "raw", np.zeros(1600, np.int16), vocab, config, 2, {})
+
+    cfg = dataclasses.replace(DEFAULT_CONFIG, rescore_margin=2.5)  # per frame: -1250 is the floor
+    r = read(cfg)
+    assert r["text"] == "give me the blue mug" and r["rescored_from"] == "give me the mug"
+    assert [h.text for h in r["nbest"]] == ["give me the blue mug", "give me the mug", "give me the cup"]
+    assert r["confidence"] == cfg.confidence(-1200.0 + 5000.0, frames)
+    r = read(dataclasses.replace(cfg, rescore_margin=1.5))  # floor -1150: no alternative that picks one
+    assert r["text"] == "give me the mug" and r["rescored_from"] is None
+    r = read(dataclasses.replace(cfg, rescore_nbest=0))
+    assert r["text"] == "give me the mug" and r["rescored_from"] is None and len(r["nbest"]) == 3
+
+
+
+def test_the_voice_experiments_default_system_is_the_default_config():
+    """The ablation's last system is what ``recognize`` runs by default (with the scene-bound vocabulary),
+    and each step before it adds what it names: the rescoring step is the first with rescoring on."""
+    from experiments import voice_commands as vc
+
+    assert vc._config(vc.SYSTEMS[vc.DEFAULT_SYSTEM]) == DEFAULT_CONFIG and vc.SYSTEMS[vc.DEFAULT_SYSTEM]["bind"]
+    assert vc._config(vc.SYSTEMS["+raw"]).rescore_nbest == 0
+    assert vc._config(vc.SYSTEMS["+rescore"]).rescore_nbest == DEFAULT_CONFIG.rescore_nbest > 0

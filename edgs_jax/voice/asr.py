@@ -18,16 +18,23 @@ free (n-gram) recogniser. Pipeline of :func:`recognize`:
    with the higher confidence is kept (``raw_alternative``: the filter
    removes noise but also distorts speech, and which of the two the acoustic
    model explains better differs from utterance to utterance);
-5. gate: below ``min_confidence`` -> ``RecognitionError`` ("please repeat").
+5. scene rescoring (``rescore_nbest``): where the best parse does not pick one
+   object of the scene (``resolve.underspecified``: no object, or a look-alike
+   without the colour or place that tells it apart), the lattice's first
+   alternative that does, within ``rescore_margin`` per frame of the best
+   parse's score and a whole sentence of the grammar, replaces it
+   (``Recognition.rescored_from`` keeps the original);
+6. gate: below ``min_confidence`` -> ``RecognitionError`` ("please repeat").
    Free recognition (no vocabulary) reports the confidence but is never gated;
-6. fallback: if the grammar finds no complete parse, free recognition.
+7. fallback: if the grammar finds no complete parse, free recognition.
 
 Decoding is deterministic: pocketsphinx's dither is off (``dither``; the
 comfort noise plays its part) and its feature state (the cepstral mean, which it otherwise
 carries from one utterance to the next) is reset before every decode, so the
 same audio gives the same text and confidence whatever was decoded before.
 
-Optional n-best (``nbest=k``): distinct alternatives from the word lattice
+Optional n-best (``nbest=k``): distinct alternatives from the word lattice, with
+a grammar only whole sentences of it (the lattice also holds partial paths)
 (costs 2-10x the decode on a small CPU).
 """
 
@@ -48,7 +55,7 @@ from edgs_jax.voice import enhance, lexicon
 from edgs_jax.voice.audio import SAMPLE_RATE_HZ, load_asr_audio
 from edgs_jax.voice.capture import Capture, CaptureParams, capture_pcm, frame_energies
 from edgs_jax.voice.grammar import build_jsgf, grammar_words
-from edgs_jax.voice.resolve import Command, resolve_command
+from edgs_jax.voice.resolve import Command, resolve_command, underspecified
 from edgs_jax.voice.vocabulary import Vocabulary
 
 _LOG_BASE = 1.0001  # pocketsphinx's default logbase: scores are log_1.0001 of likelihoods
@@ -90,6 +97,9 @@ class AsrConfig:
     min_confidence: below this ``recognize`` raises RecognitionError (0 disables).
     free_fallback: decode with the free n-gram recogniser when the grammar finds no parse
         (gated like a grammar parse).
+    rescore_nbest: lattice alternatives searched for one that picks a single object of the scene
+        when the best parse does not (0: off). rescore_margin: how far below the best parse's
+        score (log_1.0001 per frame) such an alternative may lie.
     decoder_options: further pocketsphinx options as (name, value) pairs.
     """
 
@@ -107,6 +117,8 @@ class AsrConfig:
     llr_width: float = 2.0
     min_confidence: float = 0.5
     free_fallback: bool = True
+    rescore_nbest: int = 8
+    rescore_margin: float = 5.0
     decoder_options: tuple = ()
 
     def decoder_kwargs(self) -> dict:
@@ -135,9 +147,10 @@ class Recognition:
     """Result of :func:`recognize`.
 
     text: the recognised command. confidence: in [0, 1]. nbest: the best parse first, then
-    distinct lattice alternatives if asked for. command: the parse of ``text`` (None without
-    vocabulary). capture: the captured segment (None if capture was off). source: "grammar"
-    or "free". snr_db: the segment's estimated SNR (decides the denoising). front_end: the audio the
+    distinct lattice alternatives if asked for (whole commands of the grammar). command: the
+    parse of ``text`` (None without vocabulary). capture: the captured segment (None if capture
+    was off). source: "grammar" or "free". rescored_from: the best parse that scene rescoring
+    replaced by ``text`` (None if it was kept). snr_db: the segment's estimated SNR (decides the denoising). front_end: the audio the
     kept reading was decoded from, "raw" or "denoised". timings: seconds per stage ("capture", "frontend", "decode", "nbest",
     "phone_loop", "total").
     """
@@ -148,6 +161,7 @@ class Recognition:
     command: Command | None
     capture: Capture | None
     source: str
+    rescored_from: str | None = None
     snr_db: float = math.nan
     front_end: str = "raw"
     timings: dict = field(default_factory=dict)
@@ -213,6 +227,10 @@ class _Engine:
             self.decoder.remove_search(old)
         return name
 
+    def accepts(self, search: str, text: str) -> bool:
+        """Is ``text`` a whole sentence of the grammar search ``search`` (its FSG)?"""
+        return self.decoder.get_fsg(search).accept(text)
+
     def decode(self, search: str, pcm: np.ndarray) -> tuple[str, float, int]:
         """(text, score log_1.0001, frames) of the best complete parse ("" if none)."""
         d = self.decoder
@@ -227,12 +245,15 @@ class _Engine:
             return "", -math.inf, frames
         return hyp.hypstr, _log_score(hyp.score), frames
 
-    def alternatives(self, n: int, best: str) -> list[tuple[str, float]]:
-        """Up to ``n`` distinct texts (and scores) other than ``best`` from the last decode's lattice."""
+    def alternatives(self, n: int, best: str, keep=None) -> list[tuple[str, float]]:
+        """Up to ``n`` distinct texts (and scores) other than ``best`` from the last decode's lattice,
+        best first; with ``keep`` (a predicate on the text) only those it accepts."""
         seen, out = {best}, []
         for hyp in itertools.islice(self.decoder.nbest(), 50 * n):
             if hyp.hypstr and hyp.hypstr not in seen:
                 seen.add(hyp.hypstr)
+                if keep is not None and not keep(hyp.hypstr):
+                    continue
                 out.append((hyp.hypstr, _log_score(hyp.score)))
                 if len(out) == n:
                     break
@@ -296,7 +317,8 @@ def recognize(
     audio: a WAV path (any rate/channels), 16 kHz mono int16 samples (n,), or a ``Capture``.
     vocabulary: the scene's words; None -> free recognition (no grammar).
     capture: cut the utterance out with the energy detector first (ignored for a ``Capture``).
-    nbest: also return up to this many distinct alternatives from the word lattice.
+    nbest: also return up to this many distinct alternatives from the word lattice (with a
+        vocabulary: whole sentences of its grammar only).
     Raises NoSpeechError (silence), RecognitionError (confidence below ``config.min_confidence``).
     """
     t0 = time.perf_counter()
@@ -328,16 +350,30 @@ def _read(engine: _Engine, search: str, front: str, seg: np.ndarray, vocabulary,
         (text, score, frames), source = engine.decode(engine.free_search(), seg), "free"
     _add(timings, "decode", time.perf_counter() - t1)
     resolve = (lambda t: resolve_command(t, vocabulary).object) if vocabulary is not None else (lambda t: None)
-    hyps = [Hypothesis(text, score, resolve(text))]
-    if nbest > 0 and text:
+    rescore = (source == "grammar" and bool(text) and config.rescore_nbest > 0
+               and underspecified(resolve_command(text, vocabulary), vocabulary))
+    alts, first = [], (text, score)
+    if text and (nbest > 0 or rescore):
         t2 = time.perf_counter()
-        hyps += [Hypothesis(t, sc, resolve(t)) for t, sc in engine.alternatives(nbest, text)]
+        # whole commands only: pocketsphinx's lattice n-best also lists partial paths ("hand me the fifth remote")
+        keep = functools.partial(engine.accepts, search) if source == "grammar" else None
+        alts = engine.alternatives(max(nbest, config.rescore_nbest if rescore else 0), text, keep)
         _add(timings, "nbest", time.perf_counter() - t2)
+    if rescore:
+        for alt, alt_score in alts[: config.rescore_nbest]:
+            if (score - alt_score) / frames > config.rescore_margin:
+                break
+            if not underspecified(resolve_command(alt, vocabulary), vocabulary):
+                text, score = alt, alt_score
+                break
+    others = [first] if text != first[0] else []
+    hyps = [Hypothesis(t, sc, resolve(t)) for t, sc in [(text, score)] + (others + [a for a in alts if a[0] != text])[:nbest]]
     t3 = time.perf_counter()
     phone_score = engine.decode(engine.phone_search(), seg)[1]
     _add(timings, "phone_loop", time.perf_counter() - t3)
     conf = config.confidence(score - phone_score, frames) if text else 0.0
-    return dict(text=text, confidence=conf, nbest=tuple(hyps), source=source, front_end=front)
+    return dict(text=text, confidence=conf, nbest=tuple(hyps), source=source, front_end=front,
+                rescored_from=first[0] if text != first[0] else None)
 
 
 def _add(timings: dict, stage: str, seconds: float) -> None:
@@ -361,7 +397,8 @@ def _finish(config, reading: dict, command, cap, snr_db, timings, t0, gate: bool
     timings["total"] = time.perf_counter() - t0
     text, conf = reading["text"], reading["confidence"]
     result = Recognition(text=text, confidence=conf, nbest=reading["nbest"], command=command, capture=cap,
-                         source=reading["source"], snr_db=snr_db, front_end=reading["front_end"], timings=timings)
+                         source=reading["source"], rescored_from=reading["rescored_from"], snr_db=snr_db,
+                         front_end=reading["front_end"], timings=timings)
     if gate and conf < config.min_confidence:
         heard = f"heard {text!r}" if text else "heard nothing the grammar accepts"
         raise RecognitionError(

@@ -91,3 +91,13 @@ def resolve_command(text: str, vocabulary: Vocabulary) -> Command:
         positions=pick(vocabulary.positions),
         ordinal=next((w for w in rest if w in ORDINALS), None),
     )
+
+
+def underspecified(command: Command, vocabulary: Vocabulary) -> bool:
+    """True when ``command`` does not pick one object of the scene: it names none (or a phrase
+    several objects share), or an object the scene holds in more than one colour without a colour,
+    position or ordinal that could tell them apart (RERE would have to ask which one)."""
+    if command.object is None:
+        return True
+    colours = set(vocabulary.colors) & set(vocabulary.attributes.get(command.object, ()))
+    return len(colours) > 1 and not (command.colors or command.positions or command.ordinal)
