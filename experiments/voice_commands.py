@@ -25,7 +25,8 @@ position adjectives: "the left mug"); Wiener denoising below an estimated
 18 dB SNR; 16 instead of 4 Gaussians scored per frame (``topn``); the raw
 segment decoded beside the denoised one, the more confident reading kept
 (``raw_alternative``); scene rescoring of the lattice's n-best where the best
-parse does not pick one object (``rescore_nbest``); the confidence gate (= ``DEFAULT_CONFIG``). Beside them, British
+parse does not pick one object (``rescore_nbest``); where the two readings disagree, the text
+that scores best on both segments (``joint_readings``); the confidence gate (= ``DEFAULT_CONFIG``). Beside them, British
 pronunciation variants on top of "+denoise" (tried; not in the default). For the
 default system a rejected command is also said once more (same voice, a
 different speed and noise draw): accuracy after one repeat.
@@ -61,8 +62,8 @@ RECOLOURS = ("red", "blue", "green", "yellow", "white", "black", "orange", "purp
 OUT_OF_GRAMMAR = ("what time is it in london", "turn off the lights in the kitchen",
                   "the weather will be sunny tomorrow", "i think we should go home now")
 _BASE = dict(lw=6.5, beam=1e-48, wbeam=7e-29, topn=4, comfort_noise_rms=0.0, dither=True, denoise_below_db=None,
-             raw_alternative=False, rescore_nbest=0, british_variants=False, position_adjectives=True,
-             min_confidence=0.0)
+             raw_alternative=False, rescore_nbest=0, joint_readings=False, british_variants=False,
+             position_adjectives=True, min_confidence=0.0)
 _STEPS = [  # (system, what it adds), cumulative
     ("grammar", dict(bind=False)),
     ("+bound", dict(bind=True)),
@@ -73,6 +74,7 @@ _STEPS = [  # (system, what it adds), cumulative
     ("+topn", dict(topn=DEFAULT_CONFIG.topn)),
     ("+raw", dict(raw_alternative=DEFAULT_CONFIG.raw_alternative)),
     ("+rescore", dict(rescore_nbest=DEFAULT_CONFIG.rescore_nbest, rescore_margin=DEFAULT_CONFIG.rescore_margin)),
+    ("+joint", dict(joint_readings=DEFAULT_CONFIG.joint_readings)),
     ("+gate", dict(min_confidence=DEFAULT_CONFIG.min_confidence)),
 ]
 SYSTEMS: dict = {"free": None}

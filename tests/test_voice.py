@@ -503,9 +503,58 @@ def test_scene_rescoring_takes_the_first_alternative_that_picks_one_object(vocab
 
 def test_the_voice_experiments_default_system_is_the_default_config():
     """The ablation's last system is what ``recognize`` runs by default (with the scene-bound vocabulary),
-    and each step before it adds what it names: the rescoring step is the first with rescoring on."""
+    and each step before it adds what it names: the rescoring and joint steps switch theirs on."""
     from experiments import voice_commands as vc
 
     assert vc._config(vc.SYSTEMS[vc.DEFAULT_SYSTEM]) == DEFAULT_CONFIG and vc.SYSTEMS[vc.DEFAULT_SYSTEM]["bind"]
     assert vc._config(vc.SYSTEMS["+raw"]).rescore_nbest == 0
     assert vc._config(vc.SYSTEMS["+rescore"]).rescore_nbest == DEFAULT_CONFIG.rescore_nbest > 0
+    assert not vc._config(vc.SYSTEMS["+rescore"]).joint_readings and vc._config(vc.SYSTEMS["+joint"]).joint_readings
+
+
+def test_a_sentence_forced_on_the_audio_scores_what_was_said_highest(vocab):
+    """``align`` scores one sentence on the audio: the demo clip says "give me the red mug"."""
+    from edgs_jax.voice import asr
+
+    rec = recognize(str(_demo_wav()), vocab)
+    engine = asr._engine(DEFAULT_CONFIG)
+    said = engine.align("give me the red mug", rec.capture.pcm)
+    for other in ("give me the blue mug", "give me the red mug on the left", "hand me the pitcher"):
+        assert said > engine.align(other, rec.capture.pcm), other
+    assert rec.text == "give me the red mug" and engine.accepts(engine.search(vocab.key(), build_jsgf(vocab)), rec.text)
+
+
+def test_joint_readings_keep_the_text_that_scores_best_on_both_segments():
+    """Two front ends disagree: the denoised reading is the more confident, the raw one's text scores
+    better over both segments together; with ``joint_readings`` that one is kept, without it the more
+    confident. Agreeing readings, or a free-recognition reading, are never re-scored. (Stubbed scores.)"""
+    import dataclasses
+
+    from edgs_jax.voice import asr
+
+    den, raw = np.zeros(10, np.int16), np.ones(10, np.int16)
+    scores = {("give me the red mug", 0): -1000.0, ("give me the red mug", 1): -1900.0,
+              ("give me the blue mug", 0): -1100.0, ("give me the blue mug", 1): -1200.0}
+
+    class Engine:
+        aligned = 0
+
+        def align(self, text, pcm):
+            Engine.aligned += 1
+            return scores[(text, int(pcm[0]))]
+
+    def reading(text, confidence, source="grammar"):
+        return dict(text=text, confidence=confidence, source=source, phone_score=-500.0)
+
+    readings = [reading("give me the red mug", 0.9), reading("give me the blue mug", 0.8)]
+    segs = [("denoised", den), ("raw", raw)]
+    joint = dataclasses.replace(DEFAULT_CONFIG, joint_readings=True)
+    timings = {}
+    assert asr._choose(Engine(), readings, segs, joint, timings)["text"] == "give me the blue mug"  # -1300 vs -1900
+    assert "joint" in timings and Engine.aligned == 4
+    off = dataclasses.replace(DEFAULT_CONFIG, joint_readings=False)
+    assert asr._choose(Engine(), readings, segs, off, {})["text"] == "give me the red mug"
+    same = [reading("give me the red mug", 0.7), reading("give me the red mug", 0.9)]
+    assert asr._choose(Engine(), same, segs, joint, {}) is same[1]
+    free = [reading("give me the red mug", 0.9), reading("give me a blue mug", 0.8, source="free")]
+    assert asr._choose(Engine(), free, segs, joint, {})["text"] == "give me the red mug" and Engine.aligned == 4

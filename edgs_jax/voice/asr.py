@@ -17,7 +17,8 @@ free (n-gram) recogniser. Pipeline of :func:`recognize`:
    segment was denoised, the raw segment is decoded as well and the reading
    with the higher confidence is kept (``raw_alternative``: the filter
    removes noise but also distorts speech, and which of the two the acoustic
-   model explains better differs from utterance to utterance);
+   model explains better differs from utterance to utterance); where the two
+   disagree, the text that scores best on both together (``joint_readings``);
 5. scene rescoring (``rescore_nbest``): where the best parse does not pick one
    object of the scene (``resolve.underspecified``: no object, or a look-alike
    without the colour or place that tells it apart), the lattice's first
@@ -86,6 +87,11 @@ class AsrConfig:
         the higher confidence (twice the decoding time on those segments). Measured at 10 dB SNR
         over 6 x 72 commands (seeds 0-5): command accuracy 88.2% against 86.1% with the denoised
         reading alone (seeds 0-2 90.7 / 88.9%; 3-5, held out while it was chosen, 85.6 / 83.3%).
+    joint_readings: where the denoised and the raw readings disagree, keep the text that scores
+        best on both segments together (each text forced on each segment, its score above that
+        segment's phone loop, summed) instead of the more confident reading (two short forced
+        decodes more). Measured at 10 dB SNR: 90.0% against 89.4% over 6 x 72 commands (seeds
+        0-5, 10 commands won and 7 lost), 86.1% against 83.8% on 3 x 72 held out (seeds 6-8).
     british_variants: add Southern British pronunciation variants of the grammar's words
         (measured on espeak-ng voices: no gain, slightly worse on held-out commands; off).
     position_adjectives: the grammar also allows "the left mug" (besides "the mug on the left").
@@ -99,7 +105,8 @@ class AsrConfig:
         (gated like a grammar parse).
     rescore_nbest: lattice alternatives searched for one that picks a single object of the scene
         when the best parse does not (0: off). rescore_margin: how far below the best parse's
-        score (log_1.0001 per frame) such an alternative may lie.
+        score (log_1.0001 per frame) such an alternative may lie. Measured at 10 dB SNR over 6 x 72
+        commands: 89.4% against 88.2% without (88.9% taking partial paths too), clean 95.6 / 95.4%.
     decoder_options: further pocketsphinx options as (name, value) pairs.
     """
 
@@ -111,6 +118,7 @@ class AsrConfig:
     dither: bool = False
     denoise_below_db: float | None = 18.0
     raw_alternative: bool = True
+    joint_readings: bool = True
     british_variants: bool = False
     position_adjectives: bool = False
     llr_center: float = -12.0
@@ -152,7 +160,7 @@ class Recognition:
     was off). source: "grammar" or "free". rescored_from: the best parse that scene rescoring
     replaced by ``text`` (None if it was kept). snr_db: the segment's estimated SNR (decides the denoising). front_end: the audio the
     kept reading was decoded from, "raw" or "denoised". timings: seconds per stage ("capture", "frontend", "decode", "nbest",
-    "phone_loop", "total").
+    "phone_loop", "joint", "total").
     """
 
     text: str
@@ -230,6 +238,11 @@ class _Engine:
     def accepts(self, search: str, text: str) -> bool:
         """Is ``text`` a whole sentence of the grammar search ``search`` (its FSG)?"""
         return self.decoder.get_fsg(search).accept(text)
+
+    def align(self, text: str, pcm: np.ndarray) -> float:
+        """Score (log_1.0001) of ``text`` forced on ``pcm``: a grammar of that one sentence."""
+        self.decoder.add_jsgf_string("align", f"#JSGF V1.0;\ngrammar align;\npublic <s> = {text};\n")
+        return self.decode("align", pcm)[1]
 
     def decode(self, search: str, pcm: np.ndarray) -> tuple[str, float, int]:
         """(text, score log_1.0001, frames) of the best complete parse ("" if none)."""
@@ -334,7 +347,7 @@ def recognize(
         engine.add_words(grammar_words(vocabulary), vocabulary.pronunciations)
         search = engine.search(vocabulary.key(), build_jsgf(vocabulary, config.position_adjectives))
     readings = [_read(engine, search, front, seg, vocabulary, config, nbest, timings) for front, seg in segs]
-    best = max(readings, key=lambda r: r["confidence"])  # the first (denoised) one on a tie
+    best = _choose(engine, readings, segs, config, timings)
     command = resolve_command(best["text"], vocabulary) if vocabulary is not None else None
     return _finish(config, best, command, cap, snr_db, timings, t0, gate=vocabulary is not None)
 
@@ -373,7 +386,23 @@ def _read(engine: _Engine, search: str, front: str, seg: np.ndarray, vocabulary,
     _add(timings, "phone_loop", time.perf_counter() - t3)
     conf = config.confidence(score - phone_score, frames) if text else 0.0
     return dict(text=text, confidence=conf, nbest=tuple(hyps), source=source, front_end=front,
-                rescored_from=first[0] if text != first[0] else None)
+                rescored_from=first[0] if text != first[0] else None, phone_score=phone_score)
+
+
+def _choose(engine: _Engine, readings: list[dict], segs, config: AsrConfig, timings: dict) -> dict:
+    """The reading kept: the most confident one (the first, denoised, on a tie); with
+    ``joint_readings``, where grammar readings of the two front ends disagree, the one whose text
+    scores best on both segments together (each text aligned to each segment, its score above
+    that segment's phone loop, summed)."""
+    best = max(readings, key=lambda r: r["confidence"])
+    texts = list(dict.fromkeys(r["text"] for r in readings))
+    if not config.joint_readings or len(texts) < 2 or any(not r["text"] or r["source"] != "grammar" for r in readings):
+        return best
+    t0 = time.perf_counter()
+    joint = {t: sum(engine.align(t, seg) - r["phone_score"] for r, (_, seg) in zip(readings, segs)) for t in texts}
+    _add(timings, "joint", time.perf_counter() - t0)
+    top = max(texts, key=lambda t: joint[t])
+    return best if joint[top] <= joint[best["text"]] else next(r for r in readings if r["text"] == top)
 
 
 def _add(timings: dict, stage: str, seconds: float) -> None:
