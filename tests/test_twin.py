@@ -20,7 +20,7 @@ from edgs_jax.pipeline import VerifierLog, sim_verifier, verify_protocol
 from edgs_jax.scene import ObjectPlacement, Scene
 from edgs_jax.dgr import grasp_joints
 from edgs_jax.planner import PlannerConfig
-from edgs_jax.sim import PREGRASP_MARGIN, approach_path, execute_grasp
+from edgs_jax.sim import HOLD_TIME, PREGRASP_MARGIN, approach_path, execute_grasp
 from edgs_jax.verify.protocol import shift_bend
 from edgs_jax.twin import LiftTwin
 from edgs_jax.verify import ProtocolSettings, build_verify_model
@@ -133,3 +133,12 @@ def test_a_neighbour_on_the_approach_is_a_collision(can):
     assert result.cause.tolist() == ["collision"], result
     assert _executed(robot, good).cause == "collision"
     robot.close()
+
+
+def test_the_twin_holds_as_long_as_the_execution():
+    """The lift check judges the grasp after the execution's hold (a 1 s hold passed grasps that
+    creep in the hand and drop 1.0-1.7 s into the execution's 2 s)."""
+    import inspect
+
+    twin_hold = inspect.signature(LiftTwin).parameters["hold"].default
+    assert twin_hold == inspect.signature(execute_grasp).parameters["hold"].default == HOLD_TIME == 2.0

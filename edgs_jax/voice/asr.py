@@ -158,9 +158,10 @@ class Recognition:
     distinct lattice alternatives if asked for (whole commands of the grammar). command: the
     parse of ``text`` (None without vocabulary). capture: the captured segment (None if capture
     was off). source: "grammar" or "free". rescored_from: the best parse that scene rescoring
-    replaced by ``text`` (None if it was kept). snr_db: the segment's estimated SNR (decides the denoising). front_end: the audio the
-    kept reading was decoded from, "raw" or "denoised". timings: seconds per stage ("capture", "frontend", "decode", "nbest",
-    "phone_loop", "joint", "total").
+    replaced by ``text`` (None if it was kept). snr_db: the segment's estimated SNR (decides the
+    denoising). front_end: the audio the kept reading was decoded from, "raw" or "denoised".
+    timings: seconds per stage ("capture", "frontend", "decode", "nbest", "phone_loop", "joint",
+    "total").
     """
 
     text: str
@@ -379,8 +380,8 @@ def _read(engine: _Engine, search: str, front: str, seg: np.ndarray, vocabulary,
             if not underspecified(resolve_command(alt, vocabulary), vocabulary):
                 text, score = alt, alt_score
                 break
-    others = [first] if text != first[0] else []
-    hyps = [Hypothesis(t, sc, resolve(t)) for t, sc in [(text, score)] + (others + [a for a in alts if a[0] != text])[:nbest]]
+    others = ([first] if text != first[0] else []) + [a for a in alts if a[0] != text]
+    hyps = [Hypothesis(t, sc, resolve(t)) for t, sc in [(text, score)] + others[:nbest]]
     t3 = time.perf_counter()
     phone_score = engine.decode(engine.phone_search(), seg)[1]
     _add(timings, "phone_loop", time.perf_counter() - t3)
