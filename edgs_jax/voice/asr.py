@@ -61,6 +61,9 @@ from edgs_jax.voice.vocabulary import Vocabulary
 
 _LOG_BASE = 1.0001  # pocketsphinx's default logbase: scores are log_1.0001 of likelihoods
 _MAX_SEARCHES = 16  # grammar searches kept per decoder (least recently used dropped)
+# Lattice paths walked for the n-best at most: pocketsphinx's walk costs about 0.05-0.12 s a path on
+# a noisy utterance's lattice here (one 10 dB command walked 400 paths in 50 s for 8 whole commands).
+LATTICE_PATHS = 32
 
 
 @dataclass(frozen=True)
@@ -261,9 +264,10 @@ class _Engine:
 
     def alternatives(self, n: int, best: str, keep=None) -> list[tuple[str, float]]:
         """Up to ``n`` distinct texts (and scores) other than ``best`` from the last decode's lattice,
-        best first; with ``keep`` (a predicate on the text) only those it accepts."""
+        best first, among its first ``LATTICE_PATHS`` paths; with ``keep`` (a predicate on the text)
+        only those it accepts."""
         seen, out = {best}, []
-        for hyp in itertools.islice(self.decoder.nbest(), 50 * n):
+        for hyp in itertools.islice(self.decoder.nbest(), LATTICE_PATHS):
             if hyp.hypstr and hyp.hypstr not in seen:
                 seen.add(hyp.hypstr)
                 if keep is not None and not keep(hyp.hypstr):
