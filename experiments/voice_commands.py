@@ -24,9 +24,10 @@ comfort noise (no digital silence) instead of pocketsphinx's dither; wider beams
 position adjectives: "the left mug"); Wiener denoising below an estimated
 18 dB SNR; 16 instead of 4 Gaussians scored per frame (``topn``); the raw
 segment decoded beside the denoised one, the more confident reading kept
-(``raw_alternative``); scene rescoring of the lattice's n-best where the best
-parse does not pick one object (``rescore_nbest``); where the two readings disagree, the text
-that scores best on both segments (``joint_readings``); the confidence gate (= ``DEFAULT_CONFIG``). Beside them, British
+(``raw_alternative``); where the two readings disagree, the text that scores best on both
+segments (``joint_readings``); the confidence gate (= ``DEFAULT_CONFIG``). Beside them, scene
+rescoring of the lattice's n-best where the best parse does not pick one object
+(``rescore_nbest``, an option: slow on noisy lattices). Beside them, British
 pronunciation variants on top of "+denoise" (tried; not in the default). For the
 default system a rejected command is also said once more (same voice, a
 different speed and noise draw): accuracy after one repeat.
@@ -73,7 +74,6 @@ _STEPS = [  # (system, what it adds), cumulative
     ("+denoise", dict(denoise_below_db=DEFAULT_CONFIG.denoise_below_db)),
     ("+topn", dict(topn=DEFAULT_CONFIG.topn)),
     ("+raw", dict(raw_alternative=DEFAULT_CONFIG.raw_alternative)),
-    ("+rescore", dict(rescore_nbest=DEFAULT_CONFIG.rescore_nbest, rescore_margin=DEFAULT_CONFIG.rescore_margin)),
     ("+joint", dict(joint_readings=DEFAULT_CONFIG.joint_readings)),
     ("+gate", dict(min_confidence=DEFAULT_CONFIG.min_confidence)),
 ]
@@ -81,6 +81,7 @@ SYSTEMS: dict = {"free": None}
 for _name, _add in _STEPS:
     SYSTEMS[_name] = dict(list(SYSTEMS.values())[-1] or _BASE, **_add)
 SYSTEMS["+denoise+variants"] = dict(SYSTEMS["+denoise"], british_variants=True)  # tried, not kept
+SYSTEMS["+gate+rescore"] = dict(SYSTEMS["+gate"], rescore_nbest=8)  # an option: slow on noisy lattices
 DEFAULT_SYSTEM = "+gate"  # == DEFAULT_CONFIG with the scene-bound vocabulary
 
 

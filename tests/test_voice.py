@@ -489,7 +489,7 @@ def test_scene_rescoring_takes_the_first_alternative_that_picks_one_object(vocab
     def read(config):
         return asr._read(Engine(), "grammar", "raw", np.zeros(1600, np.int16), vocab, config, 2, {})
 
-    cfg = dataclasses.replace(DEFAULT_CONFIG, rescore_margin=2.5)  # per frame: -1250 is the floor
+    cfg = dataclasses.replace(DEFAULT_CONFIG, rescore_nbest=8, rescore_margin=2.5)  # on (off by default); -1250 the floor
     r = read(cfg)
     assert r["text"] == "give me the blue mug" and r["rescored_from"] == "give me the mug"
     assert [h.text for h in r["nbest"]] == ["give me the blue mug", "give me the mug", "give me the cup"]
@@ -503,13 +503,12 @@ def test_scene_rescoring_takes_the_first_alternative_that_picks_one_object(vocab
 
 def test_the_voice_experiments_default_system_is_the_default_config():
     """The ablation's last system is what ``recognize`` runs by default (with the scene-bound vocabulary),
-    and each step before it adds what it names: the rescoring and joint steps switch theirs on."""
+    and each step before it adds what it names; rescoring (off by default) is a system beside them."""
     from experiments import voice_commands as vc
 
     assert vc._config(vc.SYSTEMS[vc.DEFAULT_SYSTEM]) == DEFAULT_CONFIG and vc.SYSTEMS[vc.DEFAULT_SYSTEM]["bind"]
-    assert vc._config(vc.SYSTEMS["+raw"]).rescore_nbest == 0
-    assert vc._config(vc.SYSTEMS["+rescore"]).rescore_nbest == DEFAULT_CONFIG.rescore_nbest > 0
-    assert not vc._config(vc.SYSTEMS["+rescore"]).joint_readings and vc._config(vc.SYSTEMS["+joint"]).joint_readings
+    assert not vc._config(vc.SYSTEMS["+raw"]).joint_readings and vc._config(vc.SYSTEMS["+joint"]).joint_readings
+    assert DEFAULT_CONFIG.rescore_nbest == 0 and vc._config(vc.SYSTEMS["+gate+rescore"]).rescore_nbest > 0
 
 
 def test_a_sentence_forced_on_the_audio_scores_what_was_said_highest(vocab):

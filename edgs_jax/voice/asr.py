@@ -19,7 +19,7 @@ free (n-gram) recogniser. Pipeline of :func:`recognize`:
    removes noise but also distorts speech, and which of the two the acoustic
    model explains better differs from utterance to utterance); where the two
    disagree, the text that scores best on both together (``joint_readings``);
-5. scene rescoring (``rescore_nbest``): where the best parse does not pick one
+5. scene rescoring (``rescore_nbest``, off by default: slow on noisy lattices): where the best parse does not pick one
    object of the scene (``resolve.underspecified``: no object, or a look-alike
    without the colour or place that tells it apart), the lattice's first
    alternative that does, within ``rescore_margin`` per frame of the best
@@ -109,7 +109,9 @@ class AsrConfig:
     rescore_nbest: lattice alternatives searched for one that picks a single object of the scene
         when the best parse does not (0: off). rescore_margin: how far below the best parse's
         score (log_1.0001 per frame) such an alternative may lie. Measured at 10 dB SNR over 6 x 72
-        commands: 89.4% against 88.2% without (88.9% taking partial paths too), clean 95.6 / 95.4%.
+        commands: 89.4% against 88.2% without (88.9% taking partial paths too), clean 95.6 / 95.4%;
+        with ``joint_readings`` 90.0%. Off by default (0): pocketsphinx's lattice walk took over
+        10 s on 19 of those 432 noisy commands (up to 72 s, also with ``LATTICE_PATHS``); 8 turns it on.
     decoder_options: further pocketsphinx options as (name, value) pairs.
     """
 
@@ -128,7 +130,7 @@ class AsrConfig:
     llr_width: float = 2.0
     min_confidence: float = 0.5
     free_fallback: bool = True
-    rescore_nbest: int = 8
+    rescore_nbest: int = 0
     rescore_margin: float = 5.0
     decoder_options: tuple = ()
 
