@@ -21,7 +21,7 @@ from edgs_jax.drivers.ur import SafetyEnvelope, ur5_fk_frames
 from edgs_jax.errors import UnreachableError
 from edgs_jax.planner import GraspPlan, PlannerConfig
 from edgs_jax.scene import Scene
-from edgs_jax.sim import PREGRASP_MARGIN, SQUEEZE, ExecutionRecord, SimRobot, execute_grasp, joint_path
+from edgs_jax.sim import HOLD_TIME, LIFT_HEIGHT, PREGRASP_MARGIN, SQUEEZE, ExecutionRecord, SimRobot, execute_grasp, joint_path
 from edgs_jax.verify.protocol import shift_bend
 
 # The arm's safety envelope in simulation: the driver's, with the hand box cut to the palm
@@ -137,9 +137,9 @@ class RobotExecution:
     seconds: float
 
 
-def execute_on_robot(robot: Robot, plan: GraspPlan, T_world_base, period: float, lift: float = 0.10,
+def execute_on_robot(robot: Robot, plan: GraspPlan, T_world_base, period: float, lift: float = LIFT_HEIGHT,
                      squeeze: float = SQUEEZE, pregrasp_margin: float = PREGRASP_MARGIN, lift_time: float = 1.0,
-                     hold_s: float = 2.0) -> RobotExecution:
+                     hold_s: float = HOLD_TIME) -> RobotExecution:
     """The plan on any ``Robot`` (``RealRobot``, or a ``SimRobot`` as a stand-in) with the steps of
     ``execute_grasp``: pre-shape (bending DOFs opened ``pregrasp_margin``), the timed path at ``period``
     (the arm's controller period), close to h then h + ``squeeze``, lift ``lift`` m straight up (IK

@@ -54,7 +54,7 @@ from edgs_jax.errors import InputError, NoGraspError, UnreachableError
 from edgs_jax.features import ObjectFeatures, extract_features
 from edgs_jax.objects.materials import MATERIALS
 from edgs_jax.scene import UR5_BASE_POSE
-from edgs_jax.sim import PREGRASP_MARGIN
+from edgs_jax.sim import LIFT_HEIGHT, PREGRASP_MARGIN
 from edgs_jax.verify.protocol import shift_bend
 from edgs_jax.tabletop_field import clutter_field
 from edgs_kernels.candidates import affordance, evaluate_batch
@@ -102,8 +102,8 @@ class PlannerConfig:
     other objects along that approach and when closed, table_margin: m the
     open hand keeps above the table on that approach (``kernels.clutter``);
     clutter_sweep: samples of the approach it checks. lift: m the wrist must be able to rise
-    straight up from the grasp on the same IK branch (keep it equal to the execution's lift,
-    0.10 m in ``sim.execute_grasp`` and the lift check's twin; 0: not checked).
+    straight up from the grasp on the same IK branch (default ``sim.LIFT_HEIGHT``, the
+    execution's and the lift check's; 0: not checked).
     top_k: candidates given to motion planning. motion_slack: A_best is the best-ranked
     collision-free one of them whose motion cost is within this fraction of the cheapest
     (0: the paper's argmin of the motion cost; ``dgr.choose_best``).
@@ -129,7 +129,7 @@ class PlannerConfig:
     table_margin: float = 0.0
     clutter_sweep: int = 5
     nominal_tries: int = 3
-    lift: float = 0.10
+    lift: float = LIFT_HEIGHT
     top_k: int = 3
     motion_slack: float = 0.25
     verify_top: int = 16

@@ -68,6 +68,7 @@ HAND_MAX_RATE = 1.0  # h units per second at speed 1 (about the RH56's 1 s full 
 SQUEEZE = 0.3  # h units the bending DOFs close past h
 PREGRASP_MARGIN = 0.3  # h units the bending DOFs open before the approach (1: fully open)
 HOLD_TIME = 2.0  # s the lifted grasp is held before it is judged (execution and the lift twin alike)
+LIFT_HEIGHT = 0.10  # m the wrist rises after closing (execution, the lift twin, the planner's lift IK check)
 # The RH56's DOFs are driven by small linear actuators (lead screws), which a load cannot drive
 # back: a DOF advances while its motor's force (capped at the force threshold) beats the load, and
 # stops, but does not give way, when it does not. Modelled as a ratchet on each DOF while it is
@@ -501,7 +502,7 @@ def joint_path(waypoints, duration: float, period: float = CB3_CONTROL_PERIOD) -
     return np.vstack([legs[0]] + [leg[1:] for leg in legs[1:]])
 
 
-def execute_grasp(robot: SimRobot, trajectory, dt: float, h, target: int = 0, lift: float = 0.10,
+def execute_grasp(robot: SimRobot, trajectory, dt: float, h, target: int = 0, lift: float = LIFT_HEIGHT,
                   hold: float = HOLD_TIME, squeeze: float = SQUEEZE, pregrasp_margin: float = PREGRASP_MARGIN,
                   close_time: float = 1.0, lift_time: float = 1.0, min_lift_fraction: float = 0.8) -> ExecutionRecord:
     """Follow ``trajectory`` (T, 6) with the hand pre-shaped, close to h (+ squeeze), lift, hold; judge.

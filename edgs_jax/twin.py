@@ -41,7 +41,7 @@ from edgs_jax.dgr import grasp_joints
 from edgs_jax.errors import DriverError, EdgsError, InputError, SafetyEnvelopeError
 from edgs_jax.execution import APPROACH_TIME, timed_leg
 from edgs_jax.planner import PlannerConfig
-from edgs_jax.sim import HOLD_TIME, PREGRASP_MARGIN, CollisionMonitor, SimRobot, execute_grasp
+from edgs_jax.sim import HOLD_TIME, LIFT_HEIGHT, PREGRASP_MARGIN, CollisionMonitor, SimRobot, execute_grasp
 from edgs_jax.verify.protocol import ACTION_DIM, shift_bend
 
 
@@ -84,7 +84,7 @@ class LiftTwin:
     now). pregrasp_distance: m, the planner's (``PlannerConfig``).
     """
 
-    def __init__(self, robot: SimRobot, target: int, q_current=None, lift: float = 0.10, hold: float = HOLD_TIME,
+    def __init__(self, robot: SimRobot, target: int, q_current=None, lift: float = LIFT_HEIGHT, hold: float = HOLD_TIME,
                  close_time: float = 1.0, lift_time: float = 1.0, min_lift_fraction: float = 0.8,
                  pregrasp_distance: float = PlannerConfig().pregrasp_distance):
         n_obj = len(robot.built.object_body)

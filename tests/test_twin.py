@@ -20,7 +20,7 @@ from edgs_jax.pipeline import VerifierLog, sim_verifier, verify_protocol
 from edgs_jax.scene import ObjectPlacement, Scene
 from edgs_jax.dgr import grasp_joints
 from edgs_jax.planner import PlannerConfig
-from edgs_jax.sim import HOLD_TIME, PREGRASP_MARGIN, approach_path, execute_grasp
+from edgs_jax.sim import HOLD_TIME, LIFT_HEIGHT, PREGRASP_MARGIN, approach_path, execute_grasp
 from edgs_jax.verify.protocol import shift_bend
 from edgs_jax.twin import LiftTwin
 from edgs_jax.verify import ProtocolSettings, build_verify_model
@@ -142,3 +142,18 @@ def test_the_twin_holds_as_long_as_the_execution():
 
     twin_hold = inspect.signature(LiftTwin).parameters["hold"].default
     assert twin_hold == inspect.signature(execute_grasp).parameters["hold"].default == HOLD_TIME == 2.0
+
+
+def test_the_planner_the_twin_and_the_executions_lift_alike():
+    """One lift height: the planner checks the IK of the lift the execution and the twin perform
+    (``sim.LIFT_HEIGHT``), and the robot-agnostic execution lifts and holds the same."""
+    import inspect
+
+    from edgs_jax.execution import execute_on_robot
+
+    lifts = {"planner": PlannerConfig().lift,
+             "twin": inspect.signature(LiftTwin).parameters["lift"].default,
+             "sim": inspect.signature(execute_grasp).parameters["lift"].default,
+             "robot": inspect.signature(execute_on_robot).parameters["lift"].default}
+    assert set(lifts.values()) == {LIFT_HEIGHT} and LIFT_HEIGHT == 0.10, lifts
+    assert inspect.signature(execute_on_robot).parameters["hold_s"].default == HOLD_TIME
