@@ -98,7 +98,7 @@ class PlannerConfig:
     pregrasp_distance: m the wrist backs off along the approach before the
     final straight move. nominal_tries: how many nominal poses (the best
     of distinct mode/pinch-direction groups) are sampled about in turn until
-    one yields force closure. clutter_margin: m the hand and wrist keep from the
+    one yields force closure the UR5 can reach. clutter_margin: m the hand and wrist keep from the
     other objects along that approach and when closed, table_margin: m the
     open hand keeps above the table on that approach (``kernels.clutter``);
     clutter_sweep: samples of the approach it checks. lift: m the wrist must be able to rise
@@ -372,7 +372,7 @@ class _Clock:
     def lap(self, name: str, *arrays) -> None:
         jax.block_until_ready(arrays)
         now = time.perf_counter()
-        self.timings[name] = now - self._t
+        self.timings[name] = self.timings.get(name, 0.0) + now - self._t  # a stage lapped again adds up
         self._t = now
 
 
@@ -443,8 +443,9 @@ def plan_grasp(
     at_grid = _with_clearance(at_grid, _clear(clearance(cfield, at_grid.action, approach), config))
     key = jax.random.PRNGKey(seed)
     k_sample, k_motion = jax.random.split(key)
-    # Sampling about the best nominal pose D; where it yields no force closure, about the best pose
-    # of the next (mode, pinch direction) group, up to ``nominal_tries`` (same shapes: no recompile).
+    # Sampling about the best nominal pose D; where it yields no force closure, or none the UR5 can
+    # reach, about the best pose of the next (mode, pinch direction) group, up to ``nominal_tries``
+    # (same shapes: no recompile).
     group = np.arange(len(grid)) // _GROUP_ROWS
     order_d, seen = [], set()
     for i in np.argsort(-_grid_score(at_grid), kind="stable"):
@@ -499,20 +500,30 @@ def plan_grasp(
         return order, verified
 
     neighbours = padded_cloud(clutter, CLUTTER_VOXEL, CLUTTER_POINTS)  # the arm check's cloud, every mode's
+    order, unreachable = None, None
     for used, best_d in enumerate(order_d[: max(1, config.nominal_tries)]):
         mode = sample_mode(used, best_d)
-        if np.asarray(mode.batch.force_closure).any():
-            break
-    clock.lap("candidates", mode.batch.epsilon)
+        clock.lap("candidates", mode.batch.epsilon)
+        if not np.asarray(mode.batch.force_closure).any():
+            continue
+        try:
+            order = rank(mode)
+        except UnreachableError as exc:  # force closure the arm cannot reach: the next group too
+            unreachable = exc
+            continue
+        finally:
+            clock.lap("ranking")
+        break
 
-    if not np.asarray(mode.batch.force_closure).any():
+    if order is None and unreachable is not None:
+        raise unreachable
+    if order is None:
         epsilon, feasible = np.asarray(mode.batch.epsilon, dtype=float), np.asarray(mode.batch.feasible)
         best = float(epsilon[feasible].max()) if feasible.any() else float(epsilon.max())
         raise NoGraspError(
             f"no force-closure candidate among {len(epsilon)} ({int(feasible.sum())} feasible, "
             f"{int(mode.blocked.sum())} more blocked by neighbouring objects); "
             f"best epsilon {best:.4g} (mu = {mu})", best_epsilon=best)
-    order = rank(mode)
     verified = None
     if verifier is not None and config.verify_top > 0:
         order, verified = verify(mode, order)

@@ -147,6 +147,32 @@ def test_target_out_of_reach_says_so(mug_view):
                    T_world_base=far_base, q_current=np.zeros(6), config=CONFIG)
 
 
+def test_force_closure_out_of_reach_moves_the_search_to_the_next_mode(mug_view, monkeypatch):
+    """A nominal mode whose force-closure candidates the UR5 cannot reach is passed over like one
+    without force closure: the next (mode, pinch direction) group is sampled (``nominal_tries``)."""
+    from edgs_jax import planner
+
+    obj, obs = mug_view
+    args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
+    plain = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0)
+    real, calls = planner._reachable, []
+
+    def first_mode_out_of_reach(actions, T_world_base, distance):
+        calls.append(np.asarray(actions))
+        reach = real(actions, T_world_base, distance)
+        return jnp.zeros_like(reach) if len(calls) == 1 else reach
+
+    monkeypatch.setattr(planner, "_reachable", first_mode_out_of_reach)
+    moved = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0)
+    assert len(calls) == 2 and not np.array_equal(moved.nominal, plain.nominal)  # the next group's D
+    np.testing.assert_array_equal(calls[0], plain.candidates)  # the first mode was the plain plan's
+    assert moved.force_closure[moved.top3_index].all() and moved.timings["ranking"] > 0.0
+
+    monkeypatch.setattr(planner, "_reachable", lambda a, T, d: jnp.zeros(len(a), bool))
+    with pytest.raises(UnreachableError, match="reachable"):
+        plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0)
+
+
 def test_an_arm_that_would_touch_a_neighbour_ranks_after_clear_ones(mug_view):
     obj, obs = mug_view
     T_world_base = default_base_pose()
