@@ -21,7 +21,8 @@ from edgs_jax.drivers.ur import SafetyEnvelope, ur5_fk_frames
 from edgs_jax.errors import UnreachableError
 from edgs_jax.planner import GraspPlan, PlannerConfig
 from edgs_jax.scene import Scene
-from edgs_jax.sim import HOLD_TIME, LIFT_HEIGHT, PREGRASP_MARGIN, SQUEEZE, ExecutionRecord, SimRobot, execute_grasp, joint_path
+from edgs_jax.sim import (HOLD_TIME, LIFT_HEIGHT, PREGRASP_MARGIN, SQUEEZE, ExecutionRecord, SimRobot, execute_grasp,
+                          joint_path)
 from edgs_jax.verify.protocol import shift_bend
 
 # The arm's safety envelope in simulation: the driver's, with the hand box cut to the palm

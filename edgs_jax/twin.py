@@ -84,7 +84,8 @@ class LiftTwin:
     now). pregrasp_distance: m, the planner's (``PlannerConfig``).
     """
 
-    def __init__(self, robot: SimRobot, target: int, q_current=None, lift: float = LIFT_HEIGHT, hold: float = HOLD_TIME,
+    def __init__(self, robot: SimRobot, target: int, q_current=None, lift: float = LIFT_HEIGHT,
+                 hold: float = HOLD_TIME,
                  close_time: float = 1.0, lift_time: float = 1.0, min_lift_fraction: float = 0.8,
                  pregrasp_distance: float = PlannerConfig().pregrasp_distance):
         n_obj = len(robot.built.object_body)

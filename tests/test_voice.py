@@ -489,7 +489,8 @@ def test_scene_rescoring_takes_the_first_alternative_that_picks_one_object(vocab
     def read(config):
         return asr._read(Engine(), "grammar", "raw", np.zeros(1600, np.int16), vocab, config, 2, {})
 
-    cfg = dataclasses.replace(DEFAULT_CONFIG, rescore_nbest=8, rescore_margin=2.5)  # on (off by default); -1250 the floor
+    # rescoring on (off by default); per frame: -1250 is the floor
+    cfg = dataclasses.replace(DEFAULT_CONFIG, rescore_nbest=8, rescore_margin=2.5)
     r = read(cfg)
     assert r["text"] == "give me the blue mug" and r["rescored_from"] == "give me the mug"
     assert [h.text for h in r["nbest"]] == ["give me the blue mug", "give me the mug", "give me the cup"]

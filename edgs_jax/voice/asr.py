@@ -19,9 +19,10 @@ free (n-gram) recogniser. Pipeline of :func:`recognize`:
    removes noise but also distorts speech, and which of the two the acoustic
    model explains better differs from utterance to utterance); where the two
    disagree, the text that scores best on both together (``joint_readings``);
-5. scene rescoring (``rescore_nbest``, off by default: slow on noisy lattices): where the best parse does not pick one
-   object of the scene (``resolve.underspecified``: no object, or a look-alike
-   without the colour or place that tells it apart), the lattice's first
+5. scene rescoring (``rescore_nbest``, off by default: slow on noisy lattices):
+   where the best parse does not pick one object of the scene
+   (``resolve.underspecified``: no object, or a look-alike without the colour
+   or place that tells it apart), the lattice's first
    alternative that does, within ``rescore_margin`` per frame of the best
    parse's score and a whole sentence of the grammar, replaces it
    (``Recognition.rescored_from`` keeps the original);
