@@ -241,6 +241,22 @@ def choose_best(motions: Motions, slack: float = 0.0) -> int:
     return int(np.argmax(clearance))
 
 
+def check_order(motions: Motions, best: int, rows: np.ndarray) -> np.ndarray:
+    """The order in which a path check tries the planned candidates (indices into the k planned):
+    ``best`` first, then the other collision-free ones by motion cost, then the rest with IK; each
+    candidate row of ``rows`` (k,) once (a short top k repeats its last row)."""
+    ok = np.asarray(motions.ik_ok)
+    free = ok & np.asarray(motions.collision_free)
+    cost = np.where(np.isfinite(np.asarray(motions.motion_cost)), np.asarray(motions.motion_cost), np.inf)
+    others = [i for i in np.lexsort((cost, ~free)) if ok[i] and i != best]
+    order, seen = [], set()
+    for i in [int(best)] + [int(i) for i in others]:
+        if int(rows[i]) not in seen:
+            seen.add(int(rows[i]))
+            order.append(i)
+    return np.asarray(order, dtype=int)
+
+
 def flange_check(q: np.ndarray, T_world_base: np.ndarray, action: np.ndarray) -> float:
     """Position error (m) of FK(q) against the action's wrist pose (a round-trip check)."""
     T = np.asarray(T_world_base) @ np.asarray(ur5_fk(jnp.asarray(q)))

@@ -24,6 +24,7 @@ of reach, a failed execution. Bad input still raises ``InputError``.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -65,7 +66,7 @@ STATUSES = ("success", "executed", "planned", "clarification", "not_understood",
 Progress = Callable[[str, str], None]  # progress(stage, text), told when each stage starts
 
 __all__ = ["STATUSES", "Heard", "RequestResult", "VerifierLog", "hear", "ground", "plan_request", "scene_target",
-           "sim_verifier", "run_request", "make_sim_robot", "sim_envelope", "time_path", "execute_in_sim",
+           "sim_verifier", "SimVerifier", "run_request", "make_sim_robot", "sim_envelope", "time_path", "execute_in_sim",
            "execute_on_robot", "SimTrace", "RobotExecution"]
 
 
@@ -132,11 +133,12 @@ def ground(text: str, observation: Observation, segmenter=None):
 
 
 def plan_request(observation: Observation, mask, *, mu=None, material=None, q_current=None, T_world_base=None,
-                 config: PlannerConfig = PlannerConfig(), seed: int = 0, verifier=None) -> GraspPlan:
+                 config: PlannerConfig = PlannerConfig(), seed: int = 0, verifier=None, path_check=None) -> GraspPlan:
     """``plan_grasp`` on an observation's depth image (the robot's own pixels left out: ``scene_depth``) and
     camera (see ``edgs_jax.planner.plan_grasp``)."""
     return plan_grasp(observation.scene_depth(), observation.K, observation.T_world_camera, mask, mu=mu, material=material,
-                      q_current=q_current, T_world_base=T_world_base, config=config, seed=seed, verifier=verifier)
+                      q_current=q_current, T_world_base=T_world_base, config=config, seed=seed, verifier=verifier,
+                      path_check=path_check)
 
 
 def scene_target(robot: SimRobot, observation: Observation, mask) -> int:
@@ -186,14 +188,15 @@ class VerifierLog:
     seconds: float = 0.0
 
 
-VERIFY_PROTOCOLS = ("pull", "lift")
+VERIFY_PROTOCOLS = ("pull", "lift", "path")
 VERIFY_HELP = ("the planner verifies its ranked candidates in simulation before taking the top 3: pull (the "
-               "default: the hand held in space, six pulls on the object) or lift (a copy of the scene: approach, "
-               "close, lift, hold)")
+               "default: the hand held in space, six pulls on the object), lift (a copy of the scene: approach, "
+               "close, lift, hold) or path (lift, then the top 3's whole planned motions in that copy, "
+               "transfer included: the first that holds is chosen)")
 
 
 def verify_protocol(verify) -> str | None:
-    """The verification protocol ``run_request``'s ``verify`` names: None (off), "pull" or "lift"
+    """The verification protocol ``run_request``'s ``verify`` names: None (off), "pull", "lift" or "path"
     (True is "pull"); a clear error for anything else."""
     if verify is None or verify is False:
         return None
@@ -212,23 +215,40 @@ def sim_verifier(robot: SimRobot, target: int, log: VerifierLog | None = None, b
     protocol "pull": ``verify_candidates`` (DexGraspBench's test: the hand held in space, six pulls of
     10 m/s^2 x mass; ``backend`` picks MuJoCo C or MJX). "lift": ``twin.LiftTwin`` (a copy of the
     scene: the arm at the pre-grasp, then the execution's approach, close, lift and hold, with the IK
-    branches the plan takes from ``q_current`` at ``pregrasp_distance``).
+    branches the plan takes from ``q_current`` at ``pregrasp_distance``). "path": "lift", and the
+    returned verifier's ``path_check`` (the planner's) simulates a planned motion whole in the same
+    copy (``LiftTwin.run_plan``: from ``q_current``, transfer included); it is None otherwise.
     """
-    from edgs_jax.verify import verify_candidates
+    return SimVerifier(robot, target, log, backend, verify_protocol(protocol), q_current, pregrasp_distance)
 
-    protocol = verify_protocol(protocol)
-    obj, pose = robot.built.objects[target], robot.object_poses()[target].copy()
-    twin = LiftTwin(robot, target, q_current, pregrasp_distance=pregrasp_distance) if protocol == "lift" else None
 
-    def verify(actions):
+class SimVerifier:
+    """What ``sim_verifier`` returns: callable actions (k, 12) -> success (k,) bool, and ``path_check``
+    (waypoints (W, 6), approach_index, action (12,)) -> bool for the "path" protocol (else None)."""
+
+    def __init__(self, robot, target, log, backend, protocol, q_current, pregrasp_distance):
+        from edgs_jax.verify import verify_candidates
+
+        self._pull = functools.partial(verify_candidates, obj=robot.built.objects[target],
+                                       object_pose=robot.object_poses()[target].copy(), backend=backend)
+        self.log = log
+        self.twin = (LiftTwin(robot, target, q_current, pregrasp_distance=pregrasp_distance)
+                     if protocol in ("lift", "path") else None)
+        self.path_check = self._path if protocol == "path" else None
+
+    def __call__(self, actions) -> np.ndarray:
+        return self._logged(lambda: self.twin.run(actions) if self.twin is not None else self._pull(actions)).success
+
+    def _path(self, waypoints, approach_index: int, action) -> bool:
+        return bool(self._logged(lambda: self.twin.run_plan(waypoints, approach_index, action)).success[0])
+
+    def _logged(self, run):
         t0 = time.perf_counter()
-        result = twin.run(actions) if twin is not None else verify_candidates(actions, obj, pose, backend=backend)
-        if log is not None:
-            log.results.append(result)
-            log.seconds += time.perf_counter() - t0
-        return result.success
-
-    return verify
+        result = run()
+        if self.log is not None:
+            self.log.results.append(result)
+            self.log.seconds += time.perf_counter() - t0
+        return result
 
 
 # ----------------------------------------------------------------------------- the whole request
@@ -332,7 +352,7 @@ def run_request(observation: Observation | None = None, *, text: str | None = No
     segmenter: RERE's instance segmenter. mu / material: override the
     friction RERE read from the target's material class. verify: check the
     ranked candidates in simulation before the top 3 are taken (needs a
-    ``SimRobot``): True or "pull", or "lift" (``sim_verifier``). execute: run the plan on ``robot``. record_sim: keep
+    ``SimRobot``): True or "pull", "lift" or "path" (``sim_verifier``). execute: run the plan on ``robot``. record_sim: keep
     the simulated body poses (``result.trace``). progress: callable
     (stage, text) told when each stage starts.
     """
@@ -399,7 +419,8 @@ def _plan_stage(result, stages, robot, target, q_current, T_world_base, config, 
     t0 = stages.start("plan", f"DGCG + DGR, {config.num_candidates} candidates")
     try:
         result.plan = plan_request(result.observation, result.mask, mu=result.mu, q_current=q_current,
-                                   T_world_base=T_world_base, config=config, seed=seed, verifier=verifier)
+                                   T_world_base=T_world_base, config=config, seed=seed, verifier=verifier,
+                                   path_check=verifier.path_check if verifier is not None else None)
     except NoGraspError as exc:
         _outcome(result, "no_grasp", str(exc), exc)
     except UnreachableError as exc:

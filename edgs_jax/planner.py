@@ -42,6 +42,7 @@ from edgs_jax.dgr import (
     CLUTTER_VOXEL,
     Motions,
     arm_clutter_clearance,
+    check_order,
     choose_best,
     home_configuration,
     lift_continuous,
@@ -110,6 +111,7 @@ class PlannerConfig:
     verify_top: how many ranked candidates a ``verifier`` checks (if given).
     verify_modes: how many nominal modes are sampled and checked in turn while
     none of a mode's checked candidates passes the ``verifier`` (1: only the first).
+    (A ``path_check`` given to ``plan_grasp`` runs on the planned top k: ``dgr.check_order``.)
     """
 
     num_candidates: int = 1024
@@ -178,7 +180,11 @@ class GraspPlan:
     from the other objects over the final approach and at the closed grasp;
     table_clearance: (N,) m, its least height above the table on the
     approach (feasible needs clutter_margin and table_margin).
-    features, target: the DGCG inputs. timings: stage -> seconds.
+    features, target: the DGCG inputs. verified: (verify_top,) bool verdicts of
+    the ``verifier`` on the chosen mode's best ranked candidates (None without
+    one). path_verified: (k,) int8 verdicts of the ``path_check`` on the top k's
+    planned motions, 1 passed, 0 failed, -1 not checked (None without one).
+    timings: stage -> seconds.
     """
 
     action: np.ndarray
@@ -209,6 +215,7 @@ class GraspPlan:
     features: ObjectFeatures
     target: Target
     verified: np.ndarray | None = None
+    path_verified: np.ndarray | None = None
     timings: dict = field(default_factory=dict)
 
     @property
@@ -392,6 +399,7 @@ def plan_grasp(
     seed: int = 0,
     verifier: Callable[[np.ndarray], np.ndarray] | None = None,
     clutter=None,
+    path_check: Callable[[np.ndarray, int, np.ndarray], bool] | None = None,
 ) -> GraspPlan:
     """The best 12-D grasp action of the target, and the UR5 trajectory reaching it.
 
@@ -409,7 +417,11 @@ def plan_grasp(
     clear of (default: the depth image above the table outside the target
     mask). verifier: optional callable actions (k, 12) -> success (k,) bool
     run on the best ``config.verify_top`` ranked candidates before the top 3
-    are taken (simulation in the loop). Deterministic for a given ``seed``.
+    are taken (simulation in the loop). path_check: optional callable
+    (waypoints (W, 6), approach_index, action (12,)) -> bool run on the top k's
+    planned motions after motion planning, A_best first (``dgr.check_order``):
+    the first that passes becomes A_best (if none does, A_best stays; e.g.
+    ``twin.LiftTwin.run_plan``, the whole motion simulated). Deterministic for a given ``seed``.
     Raises InputError (bad input), NoGraspError (no feasible force-closure
     candidate; carries the best epsilon), UnreachableError (out of reach).
     """
@@ -558,6 +570,16 @@ def plan_grasp(
         jnp.asarray(obstacles[0], f32), jnp.asarray(obstacles[1]), k_motion)
     clock.lap("motion", motions.trajectory)
     best = choose_best(motions, config.motion_slack)
+    path_verified = None
+    if path_check is not None:
+        path_verified = np.full(len(top), -1, dtype=np.int8)
+        waypoints = np.asarray(motions.trajectory, dtype=float)
+        for i in check_order(motions, best, top):
+            path_verified[i] = bool(path_check(waypoints[i], int(motions.approach_index), actions[top[i]]))
+            if path_verified[i]:
+                best = int(i)
+                break
+        clock.lap("path check")
     clock.timings["total"] = sum(clock.timings.values())
     return GraspPlan(
         action=actions[top[best]],
@@ -588,5 +610,6 @@ def plan_grasp(
         features=features,
         target=target,
         verified=verified,
+        path_verified=path_verified,
         timings=clock.timings,
     )

@@ -18,7 +18,10 @@ lifts ``lift`` m and holds ``hold`` s. The verdict and its causes are
 Where it differs from execution: the transfer to the pre-grasp is not
 simulated (the arm starts there, at rest, so without the transfer's
 tracking lag; a robot placed there touching the table or a neighbour counts
-as a collision). The hold is the execution's (``HOLD_TIME``, 2 s): grasps that
+as a collision). ``run_plan`` closes that gap for a planned motion: the
+arm starts at ``q_current`` and follows the whole timed path (transfer and
+approach, ``execution.time_path``) as ``execution.execute_in_sim`` does
+(the planner's ``path_check``: it runs after motion planning, on the top 3). The hold is the execution's (``HOLD_TIME``, 2 s): grasps that
 creep in the hand drop 1 to 1.7 s into it (single object, seed 0: tape/3,
 tape/6, cleanser_bottle/3, spray_bottle/2 passed a 1 s hold and failed the
 execution's 2 s).
@@ -39,7 +42,7 @@ import numpy as np
 
 from edgs_jax.dgr import grasp_joints
 from edgs_jax.errors import DriverError, EdgsError, InputError, SafetyEnvelopeError
-from edgs_jax.execution import APPROACH_TIME, timed_leg
+from edgs_jax.execution import APPROACH_TIME, time_path, timed_leg
 from edgs_jax.planner import PlannerConfig
 from edgs_jax.sim import HOLD_TIME, LIFT_HEIGHT, PREGRASP_MARGIN, CollisionMonitor, SimRobot, execute_grasp
 from edgs_jax.verify.protocol import ACTION_DIM, shift_bend
@@ -55,7 +58,8 @@ class LiftResult:
     where no grasp joints exist, "collision" where the robot placed at the
     pre-grasp already touches the table or a neighbour, "safety" where a
     motion leaves the arm's safety envelope, "driver" where the hand does
-    not settle. seconds: wall time of the call.
+    not settle. seconds: wall time of the call. backend: "lift" (``run``) or
+    "path" (``run_plan``, the whole motion).
     """
 
     success: np.ndarray
@@ -136,6 +140,26 @@ class LiftTwin:
             success[i] = cause[i] == ""
         return LiftResult(success, rise, cause.astype(str), time.perf_counter() - t0)
 
+    def run_plan(self, waypoints, approach_index: int, action) -> LiftResult:
+        """The whole planned motion of one action (12,): the arm at rest at ``q_current`` with the hand
+        open (as the robot stands before an execution), the timed path of ``waypoints`` (W, 6) (transfer
+        to the pre-grasp at ``approach_index``, then the approach: ``execution.time_path``), close,
+        lift and hold. A LiftResult of one."""
+        t0 = time.perf_counter()
+        waypoints, action = np.asarray(waypoints, dtype=np.float64), np.asarray(action, dtype=np.float64)
+        if waypoints.ndim != 2 or waypoints.shape[1] != 6 or len(waypoints) < 2 or not np.all(np.isfinite(waypoints)):
+            raise InputError(f"waypoints must be finite (W >= 2, 6) joint angles, got shape {waypoints.shape}")
+        if not 1 <= int(approach_index) < len(waypoints):
+            raise InputError(f"approach_index must lie in [1, {len(waypoints) - 1}], got {approach_index}")
+        if action.shape != (ACTION_DIM,) or not np.all(np.isfinite(action)):
+            raise InputError(f"action must be finite ({ACTION_DIM},), got shape {action.shape}")
+        self.twin.reset(self.q_current)
+        path = time_path(waypoints, int(approach_index), self.twin.control_period)
+        path[0] = self.q_current
+        cause, rise = self._simulate(path, action[6:])
+        return LiftResult(np.array([cause == ""]), np.array([rise]), np.array([cause]), time.perf_counter() - t0,
+                          backend="path")
+
     def _one(self, q_pre: np.ndarray, q_grasp: np.ndarray, h: np.ndarray) -> tuple[str, float]:
         r = self.twin
         r.reset(q_pre, shift_bend(h, -PREGRASP_MARGIN))
@@ -143,7 +167,11 @@ class LiftTwin:
         placed(r)
         if placed.hits:  # placed touching the table or a neighbour: the transfer would hit it
             return "collision", np.nan
-        path = timed_leg(np.stack([q_pre, q_grasp]), APPROACH_TIME, r.control_period)
+        return self._simulate(timed_leg(np.stack([q_pre, q_grasp]), APPROACH_TIME, r.control_period), h)
+
+    def _simulate(self, path: np.ndarray, h: np.ndarray) -> tuple[str, float]:
+        """``execute_grasp`` of the timed joint path (T, 6) and hand h (6,) on the twin: (cause, rise)."""
+        r = self.twin
         try:
             rec = execute_grasp(r, path, r.control_period, h, target=self.target, lift=self.lift, hold=self.hold,
                                 close_time=self.close_time, lift_time=self.lift_time,

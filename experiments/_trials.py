@@ -117,6 +117,10 @@ def _record_result(record: Attempt, result) -> None:
             passed = int(plan.verified.sum())  # it lies among them
             record.extra.update(verified=int(len(plan.verified)), verify_passed=passed,
                                 chosen_verified=bool(plan.best < passed))
+        if plan.path_verified is not None:  # the top 3's whole motions simulated (verify "path")
+            pv = plan.path_verified
+            record.extra.update(path_checked=int((pv >= 0).sum()), path_passed=int((pv == 1).sum()),
+                                chosen_path_verified=bool(pv[plan.best] == 1))
     if result.status in _STATUS_CAUSES:
         record.cause, record.extra["error"] = _STATUS_CAUSES[result.status], result.message
     elif result.execution is None:  # the timed path broke the safety envelope: nothing moved

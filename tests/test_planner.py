@@ -228,6 +228,52 @@ def test_a_verifier_that_passes_nothing_moves_the_search_to_the_next_mode(mug_vi
     np.testing.assert_array_equal(never.action, plain.action)  # nothing passed: the first mode's plan stays
 
 
+def test_a_path_check_tries_the_planned_motions_best_first_and_takes_the_first_that_passes(mug_view):
+    """path_check runs on the top 3's planned motions after STOMP: A_best first, then the others
+    (``check_order``); the first that passes is the plan's action and trajectory; none passing keeps A_best."""
+    obj, obs = mug_view
+    args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
+    plain = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0)
+    assert plain.path_verified is None
+    calls = []
+
+    def second_passes(waypoints, approach_index, action):
+        calls.append((np.array(waypoints), approach_index, np.array(action)))
+        return len(calls) == 2
+
+    moved = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0, path_check=second_passes)
+    distinct = len(set(plain.top3_index.tolist()))
+    assert distinct >= 2, plain.top3_index  # the mug gives three distinct force-closure candidates
+    np.testing.assert_array_equal(calls[0][2], plain.action)  # A_best is checked first, with its own motion
+    np.testing.assert_array_equal(calls[0][0], plain.trajectory)
+    assert calls[0][1] == plain.approach_index
+    assert len(calls) == 2 and moved.path_verified[plain.best] == 0 and moved.path_verified[moved.best] == 1
+    assert moved.best != plain.best
+    np.testing.assert_array_equal(moved.action, calls[1][2])
+    np.testing.assert_array_equal(moved.trajectory, calls[1][0])
+    np.testing.assert_array_equal(moved.action, moved.top3[moved.best])
+
+    calls.clear()
+    none = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0, path_check=lambda *a: calls.append(a) and False)
+    assert len(calls) == distinct and none.best == plain.best  # each distinct candidate once, then A_best stays
+    assert (none.path_verified <= 0).all() and (none.path_verified == 0).sum() == distinct
+    np.testing.assert_array_equal(none.action, plain.action)
+
+
+def test_check_order_puts_a_best_first_then_collision_free_by_cost_each_row_once():
+    from edgs_jax.dgr import Motions, check_order
+
+    def motions(cost, free, ok=(True,) * 4):
+        return Motions(np.zeros((4, 2, 6)), 1, np.array(ok), np.array(free), np.zeros(4), np.array(cost))
+
+    rows = np.array([7, 3, 5, 9])
+    assert check_order(motions((0.9, 0.5, 0.7, 0.6), (True,) * 4), 2, rows).tolist() == [2, 1, 3, 0]
+    # colliding ones after the collision-free, no IK never; a repeated row is tried once
+    assert check_order(motions((0.1, 0.5, 0.7, 0.6), (False, True, True, True), ok=(True, True, True, False)),
+                       1, rows).tolist() == [1, 2, 0]
+    assert check_order(motions((0.5, 0.6, 0.6, float("nan")), (True,) * 4), 0, np.array([4, 8, 8, 6])).tolist() == [0, 1, 3]
+
+
 def test_the_approach_clearance_uses_the_executions_pre_shape():
     # The planner checks the approach with the hand the execution travels in: one definition.
     rng = np.random.default_rng(5)

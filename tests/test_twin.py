@@ -28,6 +28,8 @@ from edgs_jax.verify.closing import power_grasp_action
 from edgs_jax.verify.model import as_pose_matrix
 
 LIFT = 0.10  # m, the twin's and the execution's lift
+RISE_AGREEMENT = 1e-6  # m, the twin's rise against the execution's for the same plan (same physics; the copied
+# scene's poses agree to ~1e-9 m)
 
 
 @pytest.fixture(scope="module")
@@ -133,6 +135,84 @@ def test_a_neighbour_on_the_approach_is_a_collision(can):
     assert result.cause.tolist() == ["collision"], result
     assert _executed(robot, good).cause == "collision"
     robot.close()
+
+
+def _motion(robot, action, via=None):
+    """Waypoints (W, 6) home -> [via] -> pre-grasp -> grasp of an action, and the approach index."""
+    q_pre, q_grasp, ok = (np.asarray(x, float)[0] for x in grasp_joints(
+        jnp.asarray(action[None]), robot.joint_positions(), robot.T_world_base, PlannerConfig().pregrasp_distance))
+    assert ok
+    q0 = robot.joint_positions()
+    if via is None:
+        return np.stack([q0, q_pre, q_grasp]), 2
+    from scipy.interpolate import CubicSpline
+
+    transfer = CubicSpline([0.0, 0.5, 1.0], np.stack([q0, via, q_pre]), bc_type="clamped")(np.linspace(0, 1, 61))
+    return np.vstack([transfer, q_grasp]), len(transfer)  # a smooth transfer through via
+
+
+def test_the_whole_planned_motion_matches_the_execution_of_that_plan(robot, can):
+    """run_plan simulates the plan as execute_in_sim runs it, from the robot's joints at rest: the
+    transfer too. A transfer that sweeps the hand through the can's place knocks it over in both,
+    alike, where the lift check (which starts at the pre-grasp) passes the same grasp."""
+    from types import SimpleNamespace
+
+    from edgs_jax.execution import execute_in_sim
+
+    good = _power_grasp(robot, can)
+    q0 = robot.joint_positions().copy()
+    waypoints, k = _motion(robot, good)
+    inside = good.copy()
+    inside[:3] += 0.06 * Rotation.from_rotvec(good[3:6]).as_matrix()[:, 0] + [0.0, 0.0, 0.05]  # palm in the can
+    through = _motion(robot, inside)[0][2]  # grasp joints of that pose, on the way to the real pre-grasp
+    swept, k_swept = _motion(robot, good, via=through)
+    twin = LiftTwin(robot, 0)
+    results = [twin.run_plan(w, i, good) for w, i in ((waypoints, k), (swept, k_swept))]
+    assert twin.run(good[None]).success.tolist() == [True]  # the lift check does not see the transfer
+    twin.close()
+    executed = []
+    for w, i in ((waypoints, k), (swept, k_swept)):
+        robot.reset(q0)
+        executed.append(execute_in_sim(robot, SimpleNamespace(trajectory=w, approach_index=i, action=good), 0))
+    assert results[0].success.tolist() == [True] and executed[0].success
+    assert executed[1].cause == "missed" and executed[1].approach_push > 0.1  # knocked away before the grasp
+    assert results[1].cause.tolist() == [executed[1].cause], (results[1], executed[1])
+    for r, e in zip(results, executed):
+        assert abs(r.rise[0] - e.lift_height) < RISE_AGREEMENT, (r.rise, e.lift_height)
+
+
+def test_the_path_protocol_gives_the_planner_a_path_check(robot, can):
+    log = VerifierLog()
+    assert sim_verifier(robot, 0, log, protocol="lift").path_check is None
+    verifier = sim_verifier(robot, 0, log, protocol="path")
+    good = _power_grasp(robot, can)
+    assert verifier(good[None]).tolist() == [True]
+    assert verifier.path_check(*_motion(robot, good), good) is True
+    assert [r.backend for r in log.results] == ["lift", "path"] and log.seconds > 0
+    twin = LiftTwin(robot, 0)
+    with pytest.raises(InputError, match="waypoints"):
+        twin.run_plan(np.zeros((1, 6)), 1, good)
+    with pytest.raises(InputError, match="approach_index"):
+        twin.run_plan(np.zeros((3, 6)), 3, good)
+    with pytest.raises(InputError, match="action"):
+        twin.run_plan(np.zeros((3, 6)), 2, good[:6])
+
+
+def test_a_request_with_the_path_protocol_executes_the_motion_its_twin_ran(robot, can):
+    """run_request(verify="path"): the planner gets the twin's path check; the chosen motion passed it
+    and the execution of that plan on the robot succeeds as the twin's did."""
+    from edgs_jax.pipeline import run_request
+    from edgs_kernels.stomp import StompConfig
+
+    config = PlannerConfig(num_candidates=512, stomp=StompConfig(num_iterations=12, num_rollouts=8))
+    obs = robot.render()
+    result = run_request(obs, mask=obs.segmentation == 1, robot=robot, target=0, config=config, verify="path")
+    plan = result.plan
+    assert plan.path_verified is not None and plan.path_verified[plan.best] == 1, plan.path_verified
+    assert result.execution.success and result.status == "success"
+    ran = [r for r in result.verification.results if r.backend == "path"]
+    assert len(ran) == int((plan.path_verified >= 0).sum())  # one logged twin run per motion checked
+    assert result.timings["verify"] > 0
 
 
 def test_the_twin_holds_as_long_as_the_execution():
