@@ -241,14 +241,16 @@ def choose_best(motions: Motions, slack: float = 0.0) -> int:
     return int(np.argmax(clearance))
 
 
-def check_order(motions: Motions, best: int, rows: np.ndarray) -> np.ndarray:
+def check_order(motions: Motions, best: int, rows: np.ndarray, preferred=None) -> np.ndarray:
     """The order in which a path check tries the planned candidates (indices into the k planned):
-    ``best`` first, then the other collision-free ones by motion cost, then the rest with IK; each
-    candidate row of ``rows`` (k,) once (a short top k repeats its last row)."""
+    ``best`` first, then the others with IK: the ``preferred`` (k,) bool ones first (default all;
+    e.g. those that passed the verifier), within that the collision-free first, each by motion cost;
+    each candidate row of ``rows`` (k,) once (a short top k repeats its last row)."""
     ok = np.asarray(motions.ik_ok)
     free = ok & np.asarray(motions.collision_free)
     cost = np.where(np.isfinite(np.asarray(motions.motion_cost)), np.asarray(motions.motion_cost), np.inf)
-    others = [i for i in np.lexsort((cost, ~free)) if ok[i] and i != best]
+    preferred = np.ones(len(ok), bool) if preferred is None else np.asarray(preferred, bool)
+    others = [i for i in np.lexsort((cost, ~free, ~preferred)) if ok[i] and i != best]
     order, seen = [], set()
     for i in [int(best)] + [int(i) for i in others]:
         if int(rows[i]) not in seen:

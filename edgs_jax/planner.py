@@ -107,7 +107,8 @@ class PlannerConfig:
     execution's and the lift check's; 0: not checked).
     top_k: candidates given to motion planning. motion_slack: A_best is the best-ranked
     collision-free one of them whose motion cost is within this fraction of the cheapest
-    (0: the paper's argmin of the motion cost; ``dgr.choose_best``).
+    (0: the paper's argmin of the motion cost; ``dgr.choose_best``); where a ``verifier``
+    passed some, it is chosen among those only (they rank first).
     verify_top: how many ranked candidates a ``verifier`` checks (if given).
     verify_modes: how many nominal modes are sampled and checked in turn while
     none of a mode's checked candidates passes the ``verifier`` (1: only the first).
@@ -569,12 +570,16 @@ def plan_grasp(
         jnp.asarray(actions[top], f32), jnp.asarray(q_current, f32), T_world_base,
         jnp.asarray(obstacles[0], f32), jnp.asarray(obstacles[1]), k_motion)
     clock.lap("motion", motions.trajectory)
-    best = choose_best(motions, config.motion_slack)
+    # The verified (ranked first) are the ones A_best is chosen from, where any has IK: an unchecked
+    # candidate must not displace them through a cheaper motion.
+    trusted = np.arange(len(top)) < (int(verified.sum()) if verified is not None and verified.any() else len(top))
+    ik_trusted = np.asarray(motions.ik_ok) & trusted
+    best = choose_best(motions._replace(ik_ok=ik_trusted) if ik_trusted.any() else motions, config.motion_slack)
     path_verified = None
     if path_check is not None:
         path_verified = np.full(len(top), -1, dtype=np.int8)
         waypoints = np.asarray(motions.trajectory, dtype=float)
-        for i in check_order(motions, best, top):
+        for i in check_order(motions, best, top, trusted):
             path_verified[i] = bool(path_check(waypoints[i], int(motions.approach_index), actions[top[i]]))
             if path_verified[i]:
                 best = int(i)

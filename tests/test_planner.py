@@ -260,6 +260,28 @@ def test_a_path_check_tries_the_planned_motions_best_first_and_takes_the_first_t
     np.testing.assert_array_equal(none.action, plain.action)
 
 
+def test_a_best_is_chosen_among_the_verified_when_any_passed(mug_view, monkeypatch):
+    """Where the verifier passes one candidate, the top 3 are it and two unchecked ones: A_best is the
+    verified one, whatever the motion costs (an unchecked one must not displace it by a cheaper motion)."""
+    import edgs_jax.planner as planner
+
+    obj, obs = mug_view
+    given = []
+    real = planner.choose_best
+    monkeypatch.setattr(planner, "choose_best", lambda m, slack: given.append(np.asarray(m.ik_ok)) or real(m, slack))
+    calls = []
+
+    def only_the_third(actions):
+        calls.append(np.array(actions))
+        return np.arange(len(actions)) == 2
+
+    plan = plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=obj.mu, config=CONFIG, seed=0,
+                      verifier=only_the_third)
+    assert plan.verified.sum() == 1 and plan.best == 0
+    np.testing.assert_array_equal(plan.action, calls[0][2])
+    assert given[-1].tolist() == [True, False, False]  # the unchecked two were not offered to choose_best
+
+
 def test_check_order_puts_a_best_first_then_collision_free_by_cost_each_row_once():
     from edgs_jax.dgr import Motions, check_order
 
@@ -272,6 +294,9 @@ def test_check_order_puts_a_best_first_then_collision_free_by_cost_each_row_once
     assert check_order(motions((0.1, 0.5, 0.7, 0.6), (False, True, True, True), ok=(True, True, True, False)),
                        1, rows).tolist() == [1, 2, 0]
     assert check_order(motions((0.5, 0.6, 0.6, float("nan")), (True,) * 4), 0, np.array([4, 8, 8, 6])).tolist() == [0, 1, 3]
+    # the preferred (verified) before the others, whatever their cost and collision flags
+    assert check_order(motions((0.9, 0.5, 0.7, 0.6), (True, True, False, True)), 3, rows,
+                       preferred=(True, False, True, True)).tolist() == [3, 0, 2, 1]
 
 
 def test_the_approach_clearance_uses_the_executions_pre_shape():
