@@ -19,8 +19,10 @@ its ``epsilon``, the counts, ``top3`` (action, epsilon, motion cost,
 collision free), the joint ``trajectory`` (T, 6) rad with ``approach_index``,
 ``q_current``, ``nominal`` D, ``affordance`` K_o, ``mu``, the ``features``
 (C, C*, tangent, P*, V, PCA), the ``target`` cloud's centre, the planner's
-``timings``, and (``candidates=True``) every candidate's action (rounded to
-1e-6), epsilon and force-closure flag.
+``timings``, the verifier's ``verified_top`` and the path check's
+``path_verified_top3`` (1 held, 0 failed, -1 not run) where they ran, and
+(``candidates=True``) every candidate's action (rounded to 1e-6), epsilon and
+force-closure flag.
 """
 
 from __future__ import annotations
@@ -75,6 +77,8 @@ def plan_json(plan: GraspPlan, candidates: bool = True) -> dict:
     }
     if plan.verified is not None:
         out["verified_top"] = np.asarray(plan.verified, bool).tolist()
+    if plan.path_verified is not None:  # the top 3's whole motions: 1 held, 0 failed, -1 not run
+        out["path_verified_top3"] = np.asarray(plan.path_verified, int).tolist()
     if candidates:
         out["candidates"] = {"actions": _list(plan.candidates, CANDIDATE_DECIMALS),
                              "epsilon": _list(eps, CANDIDATE_DECIMALS),

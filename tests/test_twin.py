@@ -213,6 +213,9 @@ def test_a_request_with_the_path_protocol_executes_the_motion_its_twin_ran(robot
     ran = [r for r in result.verification.results if r.backend == "path"]
     assert len(ran) == int((plan.path_verified >= 0).sum())  # one logged twin run per motion checked
     assert result.timings["verify"] > 0
+    from edgs_jax.report import plan_json
+
+    assert plan_json(plan)["path_verified_top3"] == plan.path_verified.tolist()
 
 
 def test_the_twin_holds_as_long_as_the_execution():
