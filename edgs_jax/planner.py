@@ -111,7 +111,8 @@ class PlannerConfig:
     passed some, it is chosen among those only (they rank first).
     verify_top: how many ranked candidates a ``verifier`` checks (if given).
     verify_modes: how many nominal modes are sampled and checked in turn while
-    none of a mode's checked candidates passes the ``verifier`` (1: only the first).
+    none of a mode's checked candidates passes the ``verifier`` (1: only the first), or
+    while none of the verified ones' planned motions passes the ``path_check``.
     (A ``path_check`` given to ``plan_grasp`` runs on the planned top k: ``dgr.check_order``.)
     """
 
@@ -421,8 +422,10 @@ def plan_grasp(
     are taken (simulation in the loop). path_check: optional callable
     (waypoints (W, 6), approach_index, action (12,)) -> bool run on the top k's
     planned motions after motion planning, A_best first (``dgr.check_order``):
-    the first that passes becomes A_best (if none does, A_best stays; e.g.
-    ``twin.LiftTwin.run_plan``, the whole motion simulated). Deterministic for a given ``seed``.
+    the first that passes becomes A_best; where none of a verified mode's
+    does, the later modes with verified candidates (up to ``verify_modes``)
+    are planned and checked in turn, and if none passes, the first A_best
+    stays (e.g. ``twin.LiftTwin.run_plan``, the whole motion simulated). Deterministic for a given ``seed``.
     Raises InputError (bad input), NoGraspError (no feasible force-closure
     candidate; carries the best epsilon), UnreachableError (out of reach).
     """
@@ -540,11 +543,12 @@ def plan_grasp(
     verified = None
     if verifier is not None and config.verify_top > 0:
         order, verified = verify(mode, order)
-        # None of the checked holds: the next nominal modes (up to verify_modes in all) are sampled and
-        # checked in turn; the first with a verified candidate replaces this one, else this one stays.
-        for attempt, best_d in enumerate(order_d[used + 1: used + config.verify_modes], start=used + 1):
-            if verified.any():
-                break
+    later = iter(enumerate(order_d[used + 1: used + config.verify_modes], start=used + 1))
+
+    def next_verified():
+        """(mode, order, verdicts) of the next nominal mode (up to verify_modes in all) with a candidate
+        that passes the verifier, or None."""
+        for attempt, best_d in later:
             other = sample_mode(attempt, best_d)
             if not np.asarray(other.batch.force_closure).any():
                 continue
@@ -554,37 +558,64 @@ def plan_grasp(
                 continue
             other_order, other_verified = verify(other, other_order)
             if other_verified.any():
-                mode, order, verified = other, other_order, other_verified
+                return other, other_order, other_verified
+        return None
+
+    obstacles = scene_obstacles(depth, K, T_world_camera) if obstacles is None else obstacles
+
+    def motion_stage(choice):
+        """(top (k,), motions, best, path verdicts (k,) int8 or None) of a (mode, order, verdicts)."""
+        mode, order, verified = choice
+        actions = np.asarray(mode.batch.action, dtype=float)
+        top = order[: config.top_k]
+        if len(top) < config.top_k:  # static shapes for the motion planner: repeat the last one
+            top = np.concatenate([top, np.repeat(top[-1:], config.top_k - len(top))])
+        motions: Motions = _motions_fn(config.pregrasp_distance, config.stomp)(
+            jnp.asarray(actions[top], f32), jnp.asarray(q_current, f32), T_world_base,
+            jnp.asarray(obstacles[0], f32), jnp.asarray(obstacles[1]), k_motion)
+        clock.lap("motion", motions.trajectory)
+        # The verified (ranked first) are the ones A_best is chosen from, where any has IK: an unchecked
+        # candidate must not displace them through a cheaper motion.
+        trusted = np.arange(len(top)) < (int(verified.sum()) if verified is not None and verified.any() else len(top))
+        ik_trusted = np.asarray(motions.ik_ok) & trusted
+        best = choose_best(motions._replace(ik_ok=ik_trusted) if ik_trusted.any() else motions, config.motion_slack)
+        path_verified = None
+        if path_check is not None:
+            path_verified = np.full(len(top), -1, dtype=np.int8)
+            waypoints = np.asarray(motions.trajectory, dtype=float)
+            for i in check_order(motions, best, top, trusted):
+                path_verified[i] = bool(path_check(waypoints[i], int(motions.approach_index), actions[top[i]]))
+                if path_verified[i]:
+                    best = int(i)
+                    break
+            clock.lap("path check")
+        return top, motions, best, path_verified
+
+    # None of the checked holds: the next nominal modes are sampled and checked in turn; the first with a
+    # verified candidate replaces this one, else this one stays.
+    choice = (mode, order, verified)
+    if verified is not None and not verified.any():
+        choice = next_verified() or choice
     clock.lap("ranking")
+    staged = motion_stage(choice)
+    if path_check is not None and choice[2] is not None and choice[2].any():
+        # Every verified motion failed the path check: the later modes with verified candidates, in turn;
+        # if none of theirs passes either, the first stays.
+        first = (choice, staged)
+        while not (staged[3] == 1).any():
+            choice = next_verified()
+            clock.lap("ranking")
+            if choice is None:
+                choice, staged = first
+                break
+            staged = motion_stage(choice)
+    mode, order, verified = choice
+    top, motions, best, path_verified = staged
     batch = mode.batch
     actions = np.asarray(batch.action, dtype=float)
     epsilon = np.asarray(batch.epsilon, dtype=float)
     fc = np.asarray(batch.force_closure)
     feasible = np.asarray(batch.feasible)
-
-    top = order[: config.top_k]
-    if len(top) < config.top_k:  # static shapes for the motion planner: repeat the last one
-        top = np.concatenate([top, np.repeat(top[-1:], config.top_k - len(top))])
-    obstacles = scene_obstacles(depth, K, T_world_camera) if obstacles is None else obstacles
-    motions: Motions = _motions_fn(config.pregrasp_distance, config.stomp)(
-        jnp.asarray(actions[top], f32), jnp.asarray(q_current, f32), T_world_base,
-        jnp.asarray(obstacles[0], f32), jnp.asarray(obstacles[1]), k_motion)
-    clock.lap("motion", motions.trajectory)
-    # The verified (ranked first) are the ones A_best is chosen from, where any has IK: an unchecked
-    # candidate must not displace them through a cheaper motion.
-    trusted = np.arange(len(top)) < (int(verified.sum()) if verified is not None and verified.any() else len(top))
-    ik_trusted = np.asarray(motions.ik_ok) & trusted
-    best = choose_best(motions._replace(ik_ok=ik_trusted) if ik_trusted.any() else motions, config.motion_slack)
-    path_verified = None
-    if path_check is not None:
-        path_verified = np.full(len(top), -1, dtype=np.int8)
-        waypoints = np.asarray(motions.trajectory, dtype=float)
-        for i in check_order(motions, best, top, trusted):
-            path_verified[i] = bool(path_check(waypoints[i], int(motions.approach_index), actions[top[i]]))
-            if path_verified[i]:
-                best = int(i)
-                break
-        clock.lap("path check")
     clock.timings["total"] = sum(clock.timings.values())
     return GraspPlan(
         action=actions[top[best]],

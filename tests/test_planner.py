@@ -282,6 +282,35 @@ def test_a_best_is_chosen_among_the_verified_when_any_passed(mug_view, monkeypat
     assert given[-1].tolist() == [True, False, False]  # the unchecked two were not offered to choose_best
 
 
+def test_a_verified_mode_whose_motions_all_fail_the_path_check_moves_to_the_next_verified_mode(mug_view):
+    """With a verifier and a path check: where every planned motion of the first verified mode fails,
+    the next mode is sampled, verified, planned and checked; none passing anywhere keeps the first plan."""
+    obj, obs = mug_view
+    args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
+    config = PlannerConfig(num_candidates=CONFIG.num_candidates, stomp=CONFIG.stomp, verify_modes=3)
+    modes = []
+
+    def passes_all(actions):
+        modes.append(np.array(actions))
+        return np.ones(len(actions), bool)
+
+    def second_mode_only(waypoints, approach_index, action):
+        return len(modes) == 2 and np.abs(modes[1] - action).max(axis=1).min() == 0.0
+
+    moved = plan_grasp(*args, mu=obj.mu, config=config, seed=0, verifier=passes_all, path_check=second_mode_only)
+    assert len(modes) == 2 and moved.path_verified[moved.best] == 1
+    assert np.abs(modes[1] - moved.action).max(axis=1).min() == 0.0  # the second mode's action was executed
+
+    modes.clear()
+    first = plan_grasp(*args, mu=obj.mu, config=config, seed=0, verifier=passes_all)
+    assert len(modes) == 1  # without a path check the first verified mode is the plan
+    modes.clear()
+    never = plan_grasp(*args, mu=obj.mu, config=config, seed=0, verifier=passes_all, path_check=lambda *a: False)
+    assert len(modes) == 3 and not (never.path_verified == 1).any()  # every mode tried, then the first stays
+    np.testing.assert_array_equal(never.action, first.action)
+    np.testing.assert_array_equal(never.nominal, first.nominal)
+
+
 def test_check_order_puts_a_best_first_then_collision_free_by_cost_each_row_once():
     from edgs_jax.dgr import Motions, check_order
 
