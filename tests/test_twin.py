@@ -184,6 +184,11 @@ def test_the_whole_planned_motion_matches_the_execution_of_that_plan(robot, can)
 def test_the_path_protocol_gives_the_planner_a_path_check(robot, can):
     log = VerifierLog()
     assert sim_verifier(robot, 0, log, protocol="lift").path_check is None
+    pull = sim_verifier(robot, 0, log, protocol="pull")  # DexGraspBench's pulls on the can where it stands
+    above = _power_grasp(robot, can)
+    above[2] += 0.2
+    assert pull(np.stack([_power_grasp(robot, can), above])).tolist() == [True, False]
+    assert pull.path_check is None and log.results.pop().backend == "c"
     verifier = sim_verifier(robot, 0, log, protocol="path")
     good = _power_grasp(robot, can)
     assert verifier(good[None]).tolist() == [True]
