@@ -99,7 +99,8 @@ class PlannerConfig:
     pregrasp_distance: m the wrist backs off along the approach before the
     final straight move. nominal_tries: how many nominal poses (the best
     of distinct mode/pinch-direction groups) are sampled about in turn until
-    one yields force closure the UR5 can reach. clutter_margin: m the hand and wrist keep from the
+    one yields force closure the UR5 can reach (with a ``verifier``, at least
+    ``verify_modes``). clutter_margin: m the hand and wrist keep from the
     other objects along that approach and when closed, table_margin: m the
     open hand keeps above the table on that approach (``kernels.clutter``);
     clutter_sweep: samples of the approach it checks. lift: m the wrist must be able to rise
@@ -517,7 +518,10 @@ def plan_grasp(
 
     neighbours = padded_cloud(clutter, CLUTTER_VOXEL, CLUTTER_POINTS)  # the arm check's cloud, every mode's
     order, unreachable = None, None
-    for used, best_d in enumerate(order_d[: max(1, config.nominal_tries)]):
+    # With a verifier, the search for a first mode goes as far as the verifier may check modes: what
+    # it finds there is checked before it is executed.
+    tries = max(1, config.nominal_tries, config.verify_modes if verifier is not None and config.verify_top > 0 else 0)
+    for used, best_d in enumerate(order_d[:tries]):
         mode = sample_mode(used, best_d)
         clock.lap("candidates", mode.batch.epsilon)
         if not np.asarray(mode.batch.force_closure).any():

@@ -173,6 +173,32 @@ def test_force_closure_out_of_reach_moves_the_search_to_the_next_mode(mug_view, 
         plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0)
 
 
+def test_with_a_verifier_the_first_mode_search_goes_as_far_as_verify_modes(mug_view, monkeypatch):
+    """nominal_tries 1: the plain planner gives up after the first group; with a verifier and
+    verify_modes 3 the search goes on to the next groups (what it finds is verified first)."""
+    from edgs_jax import planner
+
+    obj, obs = mug_view
+    args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
+    config = PlannerConfig(num_candidates=CONFIG.num_candidates, stomp=CONFIG.stomp, nominal_tries=1, verify_modes=3)
+    real, calls = planner._reachable, []
+
+    def first_mode_out_of_reach(actions, T_world_base, distance):
+        calls.append(np.asarray(actions))
+        reach = real(actions, T_world_base, distance)
+        return jnp.zeros_like(reach) if len(calls) == 1 else reach
+
+    monkeypatch.setattr(planner, "_reachable", first_mode_out_of_reach)
+    with pytest.raises(UnreachableError):
+        plan_grasp(*args, mu=obj.mu, config=config, seed=0)
+    calls.clear()
+    checked = []
+    plan = plan_grasp(*args, mu=obj.mu, config=config, seed=0,
+                      verifier=lambda a: checked.append(a) or np.ones(len(a), bool))
+    assert len(calls) == 2 and len(checked) == 1 and plan.verified.all()
+    np.testing.assert_array_equal(plan.action, checked[0][plan.best])
+
+
 def test_an_arm_that_would_touch_a_neighbour_ranks_after_clear_ones(mug_view):
     obj, obs = mug_view
     T_world_base = default_base_pose()
