@@ -114,6 +114,9 @@ class PlannerConfig:
     verify_modes: how many nominal modes are sampled and checked in turn while
     none of a mode's checked candidates passes the ``verifier`` (1: only the first), or
     while none of the verified ones' planned motions passes the ``path_check``.
+    require_verified: with a ``verifier``, raise NoGraspError where nothing passed it (and,
+    with a ``path_check``, where no planned motion passed that) instead of returning the
+    best-ranked unchecked plan (default False: that plan is returned, ``verified`` says so).
     (A ``path_check`` given to ``plan_grasp`` runs on the planned top k: ``dgr.check_order``.)
     """
 
@@ -139,6 +142,7 @@ class PlannerConfig:
     motion_slack: float = 0.25
     verify_top: int = 16
     verify_modes: int = 1
+    require_verified: bool = False
     stomp: StompConfig = StompConfig()
 
     def __post_init__(self):
@@ -615,6 +619,14 @@ def plan_grasp(
             staged = motion_stage(choice)
     mode, order, verified = choice
     top, motions, best, path_verified = staged
+    if config.require_verified and verified is not None:
+        held = path_verified[best] == 1 if path_verified is not None else bool(verified.any())
+        if not held:
+            what = "the path check" if path_verified is not None and verified.any() else "the verifier"
+            raise NoGraspError(
+                f"no candidate passes {what} (require_verified; {int(np.asarray(mode.batch.force_closure).sum())} "
+                f"force-closure candidates in the chosen mode, up to {config.verify_modes} modes checked)",
+                best_epsilon=float(np.asarray(mode.batch.epsilon, dtype=float)[order[0]]))
     batch = mode.batch
     actions = np.asarray(batch.action, dtype=float)
     epsilon = np.asarray(batch.epsilon, dtype=float)

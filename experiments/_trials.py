@@ -193,11 +193,16 @@ def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
     p.add_argument("--verify-modes", type=int, default=PlannerConfig.verify_modes,
                    help="with --verify: nominal modes sampled and checked in turn while none of the checked "
                         f"candidates passes (default {PlannerConfig.verify_modes})")
+    p.add_argument("--require-verified", action="store_true",
+                   help="with --verify: an attempt where no checked candidate (or, with path, no planned motion) "
+                        "passes is not executed; it counts as no candidate")
     return p
 
 
-def planner_config(quick: bool, verify_modes: int = PlannerConfig.verify_modes) -> PlannerConfig:
+def planner_config(quick: bool, verify_modes: int = PlannerConfig.verify_modes,
+                   require_verified: bool = False) -> PlannerConfig:
     """The planner settings of an experiment: 512 candidates for --quick, else the defaults; ``verify_modes``
-    as given (``PlannerConfig`` refuses one below 1)."""
-    return PlannerConfig(num_candidates=512 if quick else PlannerConfig.num_candidates, verify_modes=verify_modes)
+    and ``require_verified`` as given (``PlannerConfig`` refuses verify_modes below 1)."""
+    return PlannerConfig(num_candidates=512 if quick else PlannerConfig.num_candidates, verify_modes=verify_modes,
+                         require_verified=require_verified)
 

@@ -459,3 +459,20 @@ def test_the_chunked_lift_check_equals_the_whole_batch():
         expected[idx] = full[idx]
         np.testing.assert_array_equal(got, expected)
 
+
+
+def test_require_verified_refuses_a_plan_nothing_passed(mug_view):
+    """require_verified: where no checked candidate passes the verifier, or no planned motion the path
+    check, NoGraspError names which; where one passes, the plan is the one without the option."""
+    obj, obs = mug_view
+    args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
+    strict = PlannerConfig(num_candidates=CONFIG.num_candidates, stomp=CONFIG.stomp, verify_modes=2,
+                           require_verified=True)
+    with pytest.raises(NoGraspError, match="passes the verifier"):
+        plan_grasp(*args, mu=obj.mu, config=strict, seed=0, verifier=lambda a: np.zeros(len(a), bool))
+    with pytest.raises(NoGraspError, match="passes the path check"):
+        plan_grasp(*args, mu=obj.mu, config=strict, seed=0, verifier=lambda a: np.ones(len(a), bool),
+                   path_check=lambda *a: False)
+    plan = plan_grasp(*args, mu=obj.mu, config=strict, seed=0, verifier=lambda a: np.ones(len(a), bool))
+    lenient = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0, verifier=lambda a: np.ones(len(a), bool))
+    np.testing.assert_array_equal(plan.action, lenient.action)
