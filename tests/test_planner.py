@@ -147,6 +147,22 @@ def test_target_out_of_reach_says_so(mug_view):
                    T_world_base=far_base, q_current=np.zeros(6), config=CONFIG)
 
 
+def _first_mode_out_of_reach(monkeypatch) -> list:
+    """Patches the planner's reach check: the first call (the first mode's candidates) reaches none,
+    later calls are the real check. Returns the list the calls' actions are appended to."""
+    from edgs_jax import planner
+
+    real, calls = planner._reachable, []
+
+    def first_out(actions, T_world_base, distance):
+        calls.append(np.asarray(actions))
+        reach = real(actions, T_world_base, distance)
+        return jnp.zeros_like(reach) if len(calls) == 1 else reach
+
+    monkeypatch.setattr(planner, "_reachable", first_out)
+    return calls
+
+
 def test_force_closure_out_of_reach_moves_the_search_to_the_next_mode(mug_view, monkeypatch):
     """A nominal mode whose force-closure candidates the UR5 cannot reach is passed over like one
     without force closure: the next (mode, pinch direction) group is sampled (``nominal_tries``)."""
@@ -155,14 +171,7 @@ def test_force_closure_out_of_reach_moves_the_search_to_the_next_mode(mug_view, 
     obj, obs = mug_view
     args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
     plain = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0)
-    real, calls = planner._reachable, []
-
-    def first_mode_out_of_reach(actions, T_world_base, distance):
-        calls.append(np.asarray(actions))
-        reach = real(actions, T_world_base, distance)
-        return jnp.zeros_like(reach) if len(calls) == 1 else reach
-
-    monkeypatch.setattr(planner, "_reachable", first_mode_out_of_reach)
+    calls = _first_mode_out_of_reach(monkeypatch)
     moved = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0)
     assert len(calls) == 2 and not np.array_equal(moved.nominal, plain.nominal)  # the next group's D
     np.testing.assert_array_equal(calls[0], plain.candidates)  # the first mode was the plain plan's
@@ -176,19 +185,10 @@ def test_force_closure_out_of_reach_moves_the_search_to_the_next_mode(mug_view, 
 def test_with_a_verifier_the_first_mode_search_goes_as_far_as_verify_modes(mug_view, monkeypatch):
     """nominal_tries 1: the plain planner gives up after the first group; with a verifier and
     verify_modes 3 the search goes on to the next groups (what it finds is verified first)."""
-    from edgs_jax import planner
-
     obj, obs = mug_view
     args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
     config = PlannerConfig(num_candidates=CONFIG.num_candidates, stomp=CONFIG.stomp, nominal_tries=1, verify_modes=3)
-    real, calls = planner._reachable, []
-
-    def first_mode_out_of_reach(actions, T_world_base, distance):
-        calls.append(np.asarray(actions))
-        reach = real(actions, T_world_base, distance)
-        return jnp.zeros_like(reach) if len(calls) == 1 else reach
-
-    monkeypatch.setattr(planner, "_reachable", first_mode_out_of_reach)
+    calls = _first_mode_out_of_reach(monkeypatch)
     with pytest.raises(UnreachableError):
         plan_grasp(*args, mu=obj.mu, config=config, seed=0)
     calls.clear()
