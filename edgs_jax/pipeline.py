@@ -66,8 +66,8 @@ STATUSES = ("success", "executed", "planned", "clarification", "not_understood",
 Progress = Callable[[str, str], None]  # progress(stage, text), told when each stage starts
 
 __all__ = ["STATUSES", "Heard", "RequestResult", "VerifierLog", "hear", "ground", "plan_request", "scene_target",
-           "sim_verifier", "SimVerifier", "run_request", "make_sim_robot", "sim_envelope", "time_path", "execute_in_sim",
-           "execute_on_robot", "SimTrace", "RobotExecution"]
+           "sim_verifier", "SimVerifier", "run_request", "make_sim_robot", "sim_envelope", "time_path",
+           "execute_in_sim", "execute_on_robot", "SimTrace", "RobotExecution"]
 
 
 def _quiet(stage: str, text: str) -> None:
@@ -352,8 +352,8 @@ def run_request(observation: Observation | None = None, *, text: str | None = No
     segmenter: RERE's instance segmenter. mu / material: override the
     friction RERE read from the target's material class. verify: check the
     ranked candidates in simulation before the top 3 are taken (needs a
-    ``SimRobot``): True or "pull", "lift" or "path" (``sim_verifier``). execute: run the plan on ``robot``. record_sim: keep
-    the simulated body poses (``result.trace``). progress: callable
+    ``SimRobot``): True or "pull", "lift" or "path" (``sim_verifier``). execute: run the plan on
+    ``robot``. record_sim: keep the simulated body poses (``result.trace``). progress: callable
     (stage, text) told when each stage starts.
     """
     stages = _Stages({}, progress or _quiet)

@@ -21,9 +21,10 @@ tracking lag; a robot placed there touching the table or a neighbour counts
 as a collision). ``run_plan`` closes that gap for a planned motion: the
 arm starts at ``q_current`` and follows the whole timed path (transfer and
 approach, ``execution.time_path``) as ``execution.execute_in_sim`` does
-(the planner's ``path_check``: it runs after motion planning, on the top 3). The hold is the execution's (``HOLD_TIME``, 2 s): grasps that
-creep in the hand drop 1 to 1.7 s into it (single object, seed 0: tape/3,
-tape/6, cleanser_bottle/3, spray_bottle/2 passed a 1 s hold and failed the
+(the planner's ``path_check``: it runs after motion planning, on the top 3).
+The hold is the execution's (``HOLD_TIME``, 2 s): grasps that creep in the
+hand drop 1 to 1.7 s into it (single object, seed 0: tape/3, tape/6,
+cleanser_bottle/3, spray_bottle/2 passed a 1 s hold and failed the
 execution's 2 s).
 It needs what the scene holds: the objects' meshes, masses and friction,
 i.e. a physics model of the world; the planner's own model is the depth

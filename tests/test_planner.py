@@ -348,7 +348,8 @@ def test_check_order_puts_a_best_first_then_collision_free_by_cost_each_row_once
     # colliding ones after the collision-free, no IK never; a repeated row is tried once
     assert check_order(motions((0.1, 0.5, 0.7, 0.6), (False, True, True, True), ok=(True, True, True, False)),
                        1, rows).tolist() == [1, 2, 0]
-    assert check_order(motions((0.5, 0.6, 0.6, float("nan")), (True,) * 4), 0, np.array([4, 8, 8, 6])).tolist() == [0, 1, 3]
+    repeated = np.array([4, 8, 8, 6])
+    assert check_order(motions((0.5, 0.6, 0.6, float("nan")), (True,) * 4), 0, repeated).tolist() == [0, 1, 3]
     # the preferred (verified) before the others, whatever their cost and collision flags
     assert check_order(motions((0.9, 0.5, 0.7, 0.6), (True, True, False, True)), 3, rows,
                        preferred=(True, False, True, True)).tolist() == [3, 0, 2, 1]
