@@ -56,16 +56,20 @@ def make_sim_robot(scene: Scene, max_penetration: float = PlannerConfig().max_pe
     return robot
 
 
-def time_path(waypoints: np.ndarray, approach_index: int, period: float) -> np.ndarray:
+def time_path(waypoints: np.ndarray, approach_index: int, period: float, start=None) -> np.ndarray:
     """Timed joint trajectory (T, 6) at spacing ``period``: the transfer to the pre-grasp, then the approach.
 
     Each leg rests at both ends (cosine time scaling along the waypoints),
     takes at least ``TRANSFER_TIME`` / ``APPROACH_TIME`` s and peaks near
-    ``MAX_JOINT_SPEED``.
+    ``MAX_JOINT_SPEED``. start: optional (6,) joints the first sample is set
+    to (the arm's own where it stands: the plan's q_current went through float32).
     """
     transfer, approach = waypoints[: approach_index], waypoints[approach_index - 1:]
     legs = [timed_leg(transfer, TRANSFER_TIME, period), timed_leg(approach, APPROACH_TIME, period)]
-    return np.vstack([legs[0], legs[1][1:]])
+    path = np.vstack([legs[0], legs[1][1:]])
+    if start is not None:
+        path[0] = start
+    return path
 
 
 def timed_leg(path: np.ndarray, minimum: float, period: float) -> np.ndarray:
@@ -113,8 +117,7 @@ def execute_in_sim(robot: SimRobot, plan: GraspPlan, target: int, trace: SimTrac
     Raises SafetyEnvelopeError when the timed path leaves the arm's envelope
     (nothing moves).
     """
-    trajectory = time_path(plan.trajectory, plan.approach_index, robot.control_period)
-    trajectory[0] = robot.joint_positions()
+    trajectory = time_path(plan.trajectory, plan.approach_index, robot.control_period, robot.joint_positions())
     if trace is not None:
         robot.on_step.append(trace)
     try:
@@ -155,9 +158,7 @@ def execute_on_robot(robot: Robot, plan: GraspPlan, T_world_base, period: float,
     pre, sq = shift_bend(h, -pregrasp_margin), shift_bend(h, squeeze)
     robot.set_hand(pre)
     robot.wait_until_settled()
-    trajectory = time_path(plan.trajectory, plan.approach_index, period)
-    trajectory[0] = robot.joint_positions()
-    robot.follow_trajectory(trajectory, period)
+    robot.follow_trajectory(time_path(plan.trajectory, plan.approach_index, period, robot.joint_positions()), period)
     for command in (h, sq):
         robot.set_hand(command)
         robot.wait_until_settled()

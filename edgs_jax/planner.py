@@ -521,23 +521,31 @@ def plan_grasp(
         return order, verified
 
     neighbours = padded_cloud(clutter, CLUTTER_VOXEL, CLUTTER_POINTS)  # the arm check's cloud, every mode's
+
+    def ranked(attempt: int, best_d: int) -> tuple[_Mode, np.ndarray | None]:
+        """(mode sampled about grid row best_d, its ranked force-closure candidates or None without force
+        closure); raises UnreachableError where the UR5 reaches none of them."""
+        mode = sample_mode(attempt, best_d)
+        clock.lap("candidates", mode.batch.epsilon)
+        if not np.asarray(mode.batch.force_closure).any():
+            return mode, None
+        try:
+            return mode, rank(mode)
+        finally:
+            clock.lap("ranking")
+
     order, unreachable = None, None
     # With a verifier, the search for a first mode goes as far as the verifier may check modes: what
     # it finds there is checked before it is executed.
     tries = max(1, config.nominal_tries, config.verify_modes if verifier is not None and config.verify_top > 0 else 0)
     for used, best_d in enumerate(order_d[:tries]):
-        mode = sample_mode(used, best_d)
-        clock.lap("candidates", mode.batch.epsilon)
-        if not np.asarray(mode.batch.force_closure).any():
-            continue
         try:
-            order = rank(mode)
+            mode, order = ranked(used, best_d)
         except UnreachableError as exc:  # force closure the arm cannot reach: the next group too
             unreachable = exc
             continue
-        finally:
-            clock.lap("ranking")
-        break
+        if order is not None:
+            break
 
     if order is None and unreachable is not None:
         raise unreachable
@@ -557,12 +565,11 @@ def plan_grasp(
         """(mode, order, verdicts) of the next nominal mode (up to verify_modes in all) with a candidate
         that passes the verifier, or None."""
         for attempt, best_d in later:
-            other = sample_mode(attempt, best_d)
-            if not np.asarray(other.batch.force_closure).any():
-                continue
             try:
-                other_order = rank(other)
+                other, other_order = ranked(attempt, best_d)
             except UnreachableError:
+                continue
+            if other_order is None:
                 continue
             other_order, other_verified = verify(other, other_order)
             if other_verified.any():

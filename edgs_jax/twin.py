@@ -155,9 +155,8 @@ class LiftTwin:
         if action.shape != (ACTION_DIM,) or not np.all(np.isfinite(action)):
             raise InputError(f"action must be finite ({ACTION_DIM},), got shape {action.shape}")
         self.twin.reset(self.q_current)
-        path = time_path(waypoints, int(approach_index), self.twin.control_period)
-        path[0] = self.q_current
-        cause, rise = self._simulate(path, action[6:])
+        cause, rise = self._simulate(time_path(waypoints, int(approach_index), self.twin.control_period,
+                                               self.q_current), action[6:])
         return LiftResult(np.array([cause == ""]), np.array([rise]), np.array([cause]), time.perf_counter() - t0,
                           backend="path")
 
