@@ -92,7 +92,9 @@ class PlannerConfig:
     friction cone edges and the soft-finger coefficient. min_active: fingers
     a candidate must touch with. max_penetration: m, into the object or the
     table. closing_steps, closing_refine: the closing kernel's grid and
-    bisection steps. field_nodes: the target field's nodes per axis.
+    bisection steps. table_stop: a closing finger also stops where it first meets the table
+    (inactive there: ``kernels.close_hand``) instead of curling through it, so a low target's
+    grasp is not rejected for a finger that misses it. field_nodes: the target field's nodes per axis.
     approach_travel: m of the guarded approach either side of each sampled
     pose (the hand slides along its palm normal until it first touches);
     approach_standoff: m it then stops short of that touch.
@@ -129,6 +131,7 @@ class PlannerConfig:
     max_penetration: float = 0.003
     closing_steps: int = 24
     closing_refine: int = 5
+    table_stop: bool = False
     field_nodes: int = 40
     pregrasp_distance: float = 0.08
     approach_travel: float = 0.03
@@ -232,14 +235,15 @@ class GraspPlan:
 
 
 @functools.lru_cache(maxsize=8)
-def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int):
+def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int, table_stop: bool = False):
     """jit(field, poses (N, 6), h_pre (N, 6), mu, center, L, max_penetration, torsion, travel) -> Candidate batch."""
     hand = robots.inspire_hand()
     points = hand_points(hand)
 
     def run(field, poses, h_pre, mu, center, scale, max_penetration, torsion, travel, standoff):
         return evaluate_batch(hand, points, placed_field(field), poses, h_pre, mu, center, scale,
-                              max_penetration, torsion, travel, standoff, num_edges, min_active, steps, refine)
+                              max_penetration, torsion, travel, standoff, num_edges, min_active, steps, refine,
+                              table_stop)
 
     return jax.jit(run)
 
@@ -454,7 +458,8 @@ def plan_grasp(
     approach = jnp.asarray(config.pregrasp_distance, jnp.float32)
 
     modes = nominal_modes(features, target, T_world_base[:3, 3], _palm_x())
-    evaluate = _candidates_fn(config.num_edges, config.min_active, config.closing_steps, config.closing_refine)
+    evaluate = _candidates_fn(config.num_edges, config.min_active, config.closing_steps, config.closing_refine,
+                              config.table_stop)
     f32 = jnp.float32
     common = (jnp.asarray(mu, f32), jnp.asarray(target.center, f32), jnp.asarray(target.torque_scale, f32))
     limits = (jnp.asarray(config.max_penetration, f32), jnp.asarray(config.torsion, f32),

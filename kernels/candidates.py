@@ -81,6 +81,7 @@ def evaluate_candidate(
     min_active: int = 2,
     steps: int = 32,
     refine: int = 6,
+    table_stop: bool = False,
 ) -> Candidate:
     """Close, build wrenches and score one wrist pose.
 
@@ -91,13 +92,15 @@ def evaluate_candidate(
     with the same compiled program). travel: () m of the guarded approach
     either side of the sampled pose; standoff: () m the hand stops short of
     the first touch (the returned action holds that pose). num_edges, min_active, steps,
-    refine: static ints.
+    refine: static ints. table_stop: static bool, fingers also stop at the table, pressed
+    ``max_penetration`` into it (``close_hand``).
     """
     # Guarded approach along the palm normal, then the fingers close.
     offset, touched, clear_at_start = approach_until_contact(hand, points, scene, pose[:3], pose[3:], h_pre, travel)
     offset = jnp.where(touched, offset - standoff, offset)  # stop just short: the approach must not push
     pose = pose.at[:3].add(offset * rotvec_to_mat(pose[3:])[:, 0])
-    closing = close_hand(hand, points, scene, pose[:3], pose[3:], h_pre, steps=steps, refine=refine)
+    closing = close_hand(hand, points, scene, pose[:3], pose[3:], h_pre, steps=steps, refine=refine,
+                         table_stop=table_stop, table_depth=max_penetration)
     active = closing.contact_active
     # The fingers' contacts and, where it touches, the palm (a passive contact).
     wrenches = contact_wrenches(
@@ -135,10 +138,11 @@ def affordance(candidate: Candidate, num_fingers: int = 5) -> jax.Array:
 
 
 def evaluate_batch(hand, points, scene, poses, h_pre, mu, center, torque_scale, max_penetration, torsion, travel,
-                   standoff, num_edges: int = 8, min_active: int = 2, steps: int = 32, refine: int = 6) -> Candidate:
+                   standoff, num_edges: int = 8, min_active: int = 2, steps: int = 32, refine: int = 6,
+                   table_stop: bool = False) -> Candidate:
     """``evaluate_candidate`` over poses (N, 6) and pre-shapes (N, 6); every field gains a leading N axis."""
     one = lambda pose, pre: evaluate_candidate(  # noqa: E731
         hand, points, scene, pose, pre, mu, center, torque_scale, max_penetration, torsion, travel, standoff,
-        num_edges, min_active, steps, refine,
+        num_edges, min_active, steps, refine, table_stop,
     )
     return jax.vmap(one)(poses, h_pre)

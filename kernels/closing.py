@@ -18,8 +18,14 @@ for one wrist pose and a pre-shape ``h_pre`` (nu,):
    side (clearance > 0, within ``(1 - h_pre) / (steps - 1) / 2**refine`` of
    the touching value), so a finger never ends inside the object. A thin
    feature crossed within one grid step (about 3.5 mm of fingertip travel
-   at 32 steps) is missed. Fingers stop at the object only: they pass
-   through the table (reported) and each other (as in the MJCF).
+   at 32 steps) is missed. Fingers pass through each other (as in the
+   MJCF). They stop at the object only and pass through the table
+   (reported), or, with ``table_stop``, also stop where they first press
+   ``table_depth`` into the table (world z = 0), as a real finger stalls
+   there: such a finger is inactive, and a low object's grasp is not lost
+   to a finger that misses it and would have curled through the table. A
+   finger under that depth at its pre-shape takes part once it has come
+   above it (the opposed thumb under a low palm).
 4. A finger that reaches 1 without touching is inactive (its h = 1). A
    finger already touching at its pre-shape stays there, active.
 
@@ -158,11 +164,14 @@ def _group_min(values: jax.Array, mask: np.ndarray) -> tuple[jax.Array, jax.Arra
     return jnp.min(masked, axis=1), jnp.argmin(masked, axis=1)
 
 
-def _finger_clearance(hand, points, field, frame, h, moving, mask) -> jax.Array:
-    """(C,) clearance of each closing finger at actuator values h (nu,)."""
-    p_field = points_at(hand, points, h, moving) @ frame.R_field.T + frame.t_field[None, :]
-    clearance = sdf(field, p_field) - points.radius[moving].astype(h.dtype)
-    return _group_min(clearance, mask)[0]
+def _finger_clearance(hand, points, field, frame, h, moving, mask) -> tuple[jax.Array, jax.Array]:
+    """(C,) clearance of each closing finger at actuator values h (nu,) from the object, and (C,) from the
+    table (world z = 0)."""
+    p_hand = points_at(hand, points, h, moving)
+    radius = points.radius[moving].astype(h.dtype)
+    clearance = sdf(field, p_hand @ frame.R_field.T + frame.t_field[None, :]) - radius
+    table = (p_hand @ frame.R_world.T + frame.t_world[None, :])[:, 2] - radius
+    return _group_min(clearance, mask)[0], _group_min(table, mask)[0]
 
 
 def _with_closing(h_pre: jax.Array, closing: np.ndarray, values: jax.Array) -> jax.Array:
@@ -170,14 +179,17 @@ def _with_closing(h_pre: jax.Array, closing: np.ndarray, values: jax.Array) -> j
     return h_pre.at[closing].set(values)
 
 
-def _first_contact(hand, points, field, frame, h_pre, moving, mask, steps, refine):
+def _first_contact(hand, points, field, frame, h_pre, moving, mask, steps, refine, table_stop=False, table_depth=0.0):
     """Closing values (C,) at first contact (1 where none), active (C,), clearance at the pre-shape (C,).
 
     One loop of ``steps + refine`` evaluations (one compiled clearance
     evaluation, so compile time stays small): iterations ``i < steps`` scan
     the grid ``h_pre + (1 - h_pre) i / (steps - 1)`` and record each finger's
     first touching value and the one before it; the later iterations bisect
-    that bracket.
+    that bracket. With ``table_stop`` a finger also stops where it first
+    presses ``table_depth`` m into the table; it is active only where the
+    object is what it touches (the object's clearance at the bracket's
+    touching side).
     """
     closing = np.asarray(points.closing)
     start = h_pre[closing]  # (C,)
@@ -187,23 +199,34 @@ def _first_contact(hand, points, field, frame, h_pre, moving, mask, steps, refin
         return start + (1.0 - start) * (i.astype(dtype) / (steps - 1))
 
     def body(i, state):
-        lo, hi, found, initial = state
+        lo, hi, found, initial, object_hi, armed = state
         scanning = i < steps
         x = jnp.where(scanning, grid(i), 0.5 * (lo + hi))
-        clearance = _finger_clearance(hand, points, field, frame, _with_closing(h_pre, closing, x), moving, mask)
-        touching = clearance <= 0.0
+        clearance, table = _finger_clearance(hand, points, field, frame, _with_closing(h_pre, closing, x), moving,
+                                             mask)
+        table = table + table_depth
+        if table_stop:  # a finger under the table at its pre-shape takes part once it has come above it
+            above = table > 0.0
+            start_here = scanning & above & ~armed
+            armed = armed | (scanning & above)
+            touching = (jnp.minimum(clearance, table) <= 0.0) & (armed | ~scanning)
+        else:
+            start_here = jnp.zeros_like(found)
+            touching = clearance <= 0.0
         first = scanning & touching & ~found
         lo_scan = jnp.where(first, grid(jnp.maximum(i - 1, 0)), lo)
         hi_scan = jnp.where(first, x, hi)
         lo_bisect = jnp.where(found & ~touching, x, lo)
         hi_bisect = jnp.where(found & touching, x, hi)
         initial = jnp.where(i == 0, clearance, initial)
+        moved_hi = jnp.where(scanning, first, found & touching)
         return (jnp.where(scanning, lo_scan, lo_bisect), jnp.where(scanning, hi_scan, hi_bisect),
-                found | first, initial)
+                found | first, initial, jnp.where(moved_hi, clearance, object_hi), armed)
 
     ones = jnp.ones_like(start)
-    lo, _, found, initial = jax.lax.fori_loop(0, steps + refine, body, (ones, ones, ones < 0.0, ones))
-    return lo, found, initial
+    lo, _, found, initial, object_hi, armed = jax.lax.fori_loop(0, steps + refine, body,
+                                                                (ones, ones, ones < 0.0, ones, ones, ones < 0.0))
+    return lo, found & (object_hi <= 0.0), initial
 
 
 def close_hand(
@@ -215,6 +238,8 @@ def close_hand(
     h_pre: jax.Array,
     steps: int = DEFAULT_STEPS,
     refine: int = DEFAULT_REFINE,
+    table_stop: bool = False,
+    table_depth=0.0,
 ) -> Closing:
     """Close every finger of one hand pose onto the object until first contact (module docstring).
 
@@ -223,6 +248,8 @@ def close_hand(
     wrist_pos (3,) m, wrist_rot (3,) rotation vector or (3, 3) matrix: the
     root body's pose in the world. h_pre (nu,) in [0, 1]: the pre-shape
     (thumb rotation included). steps >= 2, refine >= 0: static ints.
+    table_stop: static bool, a finger also stops at the table (inactive there), where it
+    has pressed ``table_depth`` () m into it (e.g. the penetration a candidate may have).
     """
     wrist_pos, wrist_rot, h_pre = jnp.asarray(wrist_pos), jnp.asarray(wrist_rot), jnp.asarray(h_pre)
     _check(hand, points, wrist_pos, wrist_rot, h_pre)
@@ -235,7 +262,8 @@ def close_hand(
     finger = points.moving_finger()
     mask = finger[None, :] == np.arange(len(points.closing))[:, None]  # (C, Pm)
     closed, active, initial_fingers = _first_contact(hand, points, scene.field, frame, h_pre, moving, mask,
-                                                     int(steps), int(refine))
+                                                     int(steps), int(refine), bool(table_stop),
+                                                     jnp.asarray(table_depth, dtype))
     h = _with_closing(h_pre, np.asarray(points.closing), closed)
     static_object, static_table = _static_clearance(hand, points, scene.field, frame, h_pre, static)
     contact = _contacts(hand, points, scene, frame, h, moving, mask)

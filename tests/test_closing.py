@@ -274,6 +274,37 @@ def test_table_penetration_matches_mujoco():
     assert r.penetration_table[1] == 0.0 and not r.contact_active.any()
 
 
+_close_table_stop = jax.jit(jax.vmap(lambda *a: K.close_hand(*a[:-1], table_stop=True, table_depth=a[-1]),
+                                     in_axes=(None, None, 0, 0, 0, 0, None)))
+
+
+@pytest.mark.parametrize("depth", [0.0, 0.003])
+def test_table_stop_fingers_stall_on_the_table_as_in_mujoco(depth):
+    """Palm down 5 cm above the table, nothing to grasp: with ``table_stop`` the four fingers stop where
+    MuJoCo puts them ``depth`` into the table plane, inactive, instead of curling through it; the thumb,
+    under the table from its pre-shape on, closes as before and its depth is reported the same."""
+    case = make_case("sphere", 12)
+    case["wrist_rot"] = Rotation.from_euler("y", 90.0, degrees=True)  # palm (hand x) faces down
+    case["wrist_pos"] = np.array([0.0, 0.0, 0.05])
+    case["obj_pos"] = np.array([0.5, 0.5, 0.5])  # out of reach
+    plain = take(close([case]), 0)
+    padded = ([case] * BATCH)[:BATCH]
+    stop = take(jax.tree_util.tree_map(np.asarray, _close_table_stop(hand, points, *stack_inputs(padded, np.float32),
+                                                                      jnp.float32(depth))), 0)
+    mj = MjScene(case)
+    assert not plain.contact_active.any() and not stop.contact_active.any()
+    for f in range(4):
+        c = points.closing[f]
+        assert plain.h[c] == 1.0 and 0.0 < stop.h[c] < 0.5
+        gap = mj.distance(stop.h, FINGER_GEOMS[f], to=mj.table)[0]
+        assert -depth - TABLE_TOL < gap < -depth + STOP_TOL
+    thumb = points.closing[4]
+    assert stop.h[thumb] == plain.h[thumb] == 1.0
+    assert mj.distance(H_PRE, FINGER_GEOMS[4], to=mj.table)[0] < 0.0  # under the table at the pre-shape
+    assert stop.penetration_table == pytest.approx(plain.penetration_table, abs=TABLE_TOL)
+    assert plain.penetration_table > 0.003
+
+
 def test_dtype_follows_input_and_no_retrace(results):
     assert results.h.dtype == results.contact_pos.dtype == np.float32
     shapes = jax.eval_shape(lambda *a: _close_batch(hand, points, *a), *stack_inputs(CASES, np.float64))
