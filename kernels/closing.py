@@ -199,19 +199,22 @@ def _first_contact(hand, points, field, frame, h_pre, moving, mask, steps, refin
         return start + (1.0 - start) * (i.astype(dtype) / (steps - 1))
 
     def body(i, state):
-        lo, hi, found, initial, object_hi, armed = state
+        lo, hi, found, initial, object_hi, armed, table_live = state
         scanning = i < steps
         x = jnp.where(scanning, grid(i), 0.5 * (lo + hi))
         clearance, table = _finger_clearance(hand, points, field, frame, _with_closing(h_pre, closing, x), moving,
                                              mask)
-        table = table + table_depth
-        if table_stop:  # a finger under the table at its pre-shape takes part once it has come above it
-            above = table > 0.0
-            start_here = scanning & above & ~armed
-            armed = armed | (scanning & above)
-            touching = (jnp.minimum(clearance, table) <= 0.0) & (armed | ~scanning)
+        if table_stop:
+            # A finger takes part once it has been above the table (``armed``; the opposed thumb under a
+            # low palm comes up as it closes); the table stops it only if it was above before this step
+            # (an entry, not the way out). The bracket keeps that choice while it is bisected.
+            under = table + table_depth <= 0.0
+            armed_now = armed | (scanning & ~under)
+            live = jnp.where(scanning, armed, table_live)
+            touching = ((clearance <= 0.0) & (armed_now | ~scanning)) | (under & live)
+            armed = armed_now
         else:
-            start_here = jnp.zeros_like(found)
+            live = table_live
             touching = clearance <= 0.0
         first = scanning & touching & ~found
         lo_scan = jnp.where(first, grid(jnp.maximum(i - 1, 0)), lo)
@@ -221,11 +224,13 @@ def _first_contact(hand, points, field, frame, h_pre, moving, mask, steps, refin
         initial = jnp.where(i == 0, clearance, initial)
         moved_hi = jnp.where(scanning, first, found & touching)
         return (jnp.where(scanning, lo_scan, lo_bisect), jnp.where(scanning, hi_scan, hi_bisect),
-                found | first, initial, jnp.where(moved_hi, clearance, object_hi), armed)
+                found | first, initial, jnp.where(moved_hi, clearance, object_hi), armed,
+                jnp.where(first, live, table_live))
 
     ones = jnp.ones_like(start)
-    lo, _, found, initial, object_hi, armed = jax.lax.fori_loop(0, steps + refine, body,
-                                                                (ones, ones, ones < 0.0, ones, ones, ones < 0.0))
+    no = ones < 0.0
+    lo, _, found, initial, object_hi, _, _ = jax.lax.fori_loop(0, steps + refine, body,
+                                                               (ones, ones, no, ones, ones, no, no))
     return lo, found & (object_hi <= 0.0), initial
 
 
