@@ -305,6 +305,34 @@ def test_table_stop_fingers_stall_on_the_table_as_in_mujoco(depth):
     assert plain.penetration_table > 0.003
 
 
+def test_table_stop_thumb_rising_out_of_the_table_onto_the_object():
+    """Palm down 8 cm above the table, the opposed thumb 3.4 cm under it at the pre-shape and rising as it
+    closes, onto a small sphere just above the table: with ``table_stop`` it touches the sphere where it
+    does without (MuJoCo's distance), also on a 3-value grid, whose one step takes the thumb out of the
+    table and onto the sphere (the table there is its way out, not a stop)."""
+    case = make_case("sphere", 12)
+    case["wrist_rot"] = Rotation.from_euler("y", 90.0, degrees=True)
+    case["wrist_pos"] = np.array([0.0, 0.0, 0.08])
+    case["size"], case["obj_rot"] = (0.006,), Rotation.identity()
+    case["obj_pos"] = np.array([0.155, 0.019, 0.013])
+    thumb = points.closing[4]
+    mj = MjScene(case)
+    assert mj.distance(H_PRE, FINGER_GEOMS[4], to=mj.table)[0] < -0.03
+    padded = stack_inputs(([case] * BATCH)[:BATCH], np.float32)
+    for steps in (3, 32):
+        closed = {}
+        for stop in (False, True):
+            fn = jax.jit(jax.vmap(lambda *a, s=stop, n=steps: K.close_hand(*a, steps=n, refine=8, table_stop=s,
+                                                                            table_depth=0.003),
+                                  in_axes=(None, None, 0, 0, 0, 0)))
+            closed[stop] = take(jax.tree_util.tree_map(np.asarray, fn(hand, points, *padded)), 0)
+        for r in closed.values():
+            assert r.contact_active[4]
+            assert -PENETRATION_TOL < mj.distance(r.h, FINGER_GEOMS[4])[0] < STOP_TOL
+            assert mj.distance(r.h, FINGER_GEOMS[4], to=mj.table)[0] > -0.003
+        assert abs(closed[True].h[thumb] - closed[False].h[thumb]) < 1e-3
+
+
 def test_dtype_follows_input_and_no_retrace(results):
     assert results.h.dtype == results.contact_pos.dtype == np.float32
     shapes = jax.eval_shape(lambda *a: _close_batch(hand, points, *a), *stack_inputs(CASES, np.float64))
