@@ -131,7 +131,7 @@ class PlannerConfig:
     max_penetration: float = 0.003
     closing_steps: int = 24
     closing_refine: int = 5
-    table_stop: bool = False
+    table_stop: bool = True
     field_nodes: int = 40
     pregrasp_distance: float = 0.08
     approach_travel: float = 0.03
