@@ -92,9 +92,9 @@ class PlannerConfig:
     friction cone edges and the soft-finger coefficient. min_active: fingers
     a candidate must touch with. max_penetration: m, into the object or the
     table. closing_steps, closing_refine: the closing kernel's grid and
-    bisection steps. table_stop: a closing finger also stops where it first meets the table
-    (inactive there: ``kernels.close_hand``) instead of curling through it, so a low target's
-    grasp is not rejected for a finger that misses it. field_nodes: the target field's nodes per axis.
+    bisection steps. table_stop: a closing finger also stops where it has pressed
+    ``max_penetration`` into the table (inactive there: ``kernels.close_hand``) instead of curling
+    through it, so a low target's grasp is not rejected for a finger that misses it. field_nodes: the target field's nodes per axis.
     approach_travel: m of the guarded approach either side of each sampled
     pose (the hand slides along its palm normal until it first touches);
     approach_standoff: m it then stops short of that touch.
@@ -235,7 +235,7 @@ class GraspPlan:
 
 
 @functools.lru_cache(maxsize=8)
-def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int, table_stop: bool = False):
+def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int, table_stop: bool):
     """jit(field, poses (N, 6), h_pre (N, 6), mu, center, L, max_penetration, torsion, travel) -> Candidate batch."""
     hand = robots.inspire_hand()
     points = hand_points(hand)

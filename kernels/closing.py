@@ -164,14 +164,18 @@ def _group_min(values: jax.Array, mask: np.ndarray) -> tuple[jax.Array, jax.Arra
     return jnp.min(masked, axis=1), jnp.argmin(masked, axis=1)
 
 
+def _table_clearance(p_hand: jax.Array, radius: jax.Array, frame: _Frame) -> jax.Array:
+    """(P,) m height above the table (world z = 0) of hand points (P, 3) in the hand frame, radii (P,) off."""
+    return (p_hand @ frame.R_world.T + frame.t_world[None, :])[:, 2] - radius
+
+
 def _finger_clearance(hand, points, field, frame, h, moving, mask) -> tuple[jax.Array, jax.Array]:
     """(C,) clearance of each closing finger at actuator values h (nu,) from the object, and (C,) from the
     table (world z = 0)."""
     p_hand = points_at(hand, points, h, moving)
     radius = points.radius[moving].astype(h.dtype)
     clearance = sdf(field, p_hand @ frame.R_field.T + frame.t_field[None, :]) - radius
-    table = (p_hand @ frame.R_world.T + frame.t_world[None, :])[:, 2] - radius
-    return _group_min(clearance, mask)[0], _group_min(table, mask)[0]
+    return _group_min(clearance, mask)[0], _group_min(_table_clearance(p_hand, radius, frame), mask)[0]
 
 
 def _with_closing(h_pre: jax.Array, closing: np.ndarray, values: jax.Array) -> jax.Array:
@@ -386,8 +390,7 @@ def _static_clearance(hand, points, field, frame, h, static) -> tuple[jax.Array,
     p_hand = points_at(hand, points, h, static)
     radius = points.radius[static].astype(h.dtype)
     object_clearance = sdf(field, p_hand @ frame.R_field.T + frame.t_field[None, :]) - radius
-    table_clearance = (p_hand @ frame.R_world.T + frame.t_world[None, :])[:, 2] - radius
-    return jnp.min(object_clearance), jnp.min(table_clearance)
+    return jnp.min(object_clearance), jnp.min(_table_clearance(p_hand, radius, frame))
 
 
 class _Contacts(NamedTuple):
@@ -426,7 +429,7 @@ def _contacts(hand, points, scene, frame, h, moving, mask) -> _Contacts:
 
     on_surface = jax.lax.fori_loop(0, _SURFACE_STEPS, newton, p_touch - distance[:, None] * outward)  # field frame
     R_wf = quat_to_mat(scene.quat.astype(h.dtype))
-    table = jnp.min((p_hand @ frame.R_world.T + frame.t_world[None, :])[:, 2] - radius)
+    table = jnp.min(_table_clearance(p_hand, radius, frame))
     geom = jnp.asarray(np.asarray(points.geom)[moving], jnp.int32)[which]
     contact_pos = on_surface @ R_wf.T + scene.pos.astype(h.dtype)[None, :]
     return _Contacts(contact_pos, -(outward @ R_wf.T), geom, distance - radius[which], table)

@@ -461,7 +461,6 @@ def test_the_chunked_lift_check_equals_the_whole_batch():
         np.testing.assert_array_equal(got, expected)
 
 
-
 def test_require_verified_refuses_a_plan_nothing_passed(mug_view):
     """require_verified: where no checked candidate passes the verifier, or no planned motion the path
     check, NoGraspError names which; where one passes, the plan is the one without the option."""
