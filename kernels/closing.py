@@ -296,6 +296,41 @@ def close_hand(
     )
 
 
+class Touch(NamedTuple):
+    """Contacts of a hand held at a fixed configuration (``contacts_at``; C = len(points.closing)).
+
+    pos: (C, 3) world m on the surface, each finger's point of least clearance projected onto it;
+    normal: (C, 3) inward unit normals, world; clearance: (C,) m (~0 where the finger touches,
+    negative inside). palm_pos, palm_normal: (3,) the same for the static points (palm, thumb
+    base); palm_clearance: () m.
+    """
+
+    pos: jax.Array
+    normal: jax.Array
+    clearance: jax.Array
+    palm_pos: jax.Array
+    palm_normal: jax.Array
+    palm_clearance: jax.Array
+
+
+def contacts_at(hand: KinematicTree, points: HandPoints, scene: PlacedField, wrist_pos: jax.Array,
+                wrist_rot: jax.Array, h: jax.Array) -> Touch:
+    """Every finger's and the palm's contact with the object for the hand at h (nu,), no closing.
+
+    The contacts ``close_hand`` reports at its result, for any configuration: wrist_pos (3,) m,
+    wrist_rot (3,) rotation vector or (3, 3), world. Differentiable in the pose and in h (the
+    point of least clearance is chosen per finger, so the gradient is that of the chosen point).
+    """
+    wrist_pos, h = jnp.asarray(wrist_pos), jnp.asarray(h)
+    frame = _frames(scene, wrist_pos, jnp.asarray(wrist_rot))
+    moving = points.moving
+    mask = points.moving_finger()[None, :] == np.arange(len(points.closing))[:, None]
+    contact = _contacts(hand, points, scene, frame, h.astype(wrist_pos.dtype), moving, mask)
+    palm_pos, palm_normal, palm_clear = _palm_contact(hand, points, scene, frame, h.astype(wrist_pos.dtype),
+                                                      points.static)
+    return Touch(contact.pos, contact.normal, contact.clearance, palm_pos, palm_normal, palm_clear)
+
+
 def _palm_contact(hand, points, scene, frame, h, static):
     """(pos (3,) world on the surface, inward normal (3,) world, clearance () m) of the static points."""
     dtype = h.dtype

@@ -32,7 +32,7 @@ from edgs_kernels.rotations import rotvec_to_mat
 from edgs_kernels.sdf import SDFField, sdf
 
 
-def _approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid):
+def approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid):
     """(points (n_sweep * P, 3) world, radii) of the pre-shaped hand from the pre-grasp to the grasp."""
     dtype = pose.dtype
     R = rotvec_to_mat(pose[3:])
@@ -66,7 +66,7 @@ def clutter_clearance(
     rigid: optional (points (W, 3) m in the hand root frame, radii (W,) m).
     """
     dtype = pose.dtype
-    sweep, r_sweep = _approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid)
+    sweep, r_sweep = approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid)
     R = rotvec_to_mat(pose[3:])
     closed_pts = points_at(hand, points, h.astype(dtype)) @ R.T + pose[None, :3]
     c_sweep = jnp.min(sdf(clutter, sweep) - r_sweep)
@@ -88,6 +88,6 @@ def approach_table_clearance(
     Arguments as ``clutter_clearance``; negative when the open hand would
     scrape the table on its way in.
     """
-    sweep, r_sweep = _approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid)
+    sweep, r_sweep = approach_sweep(hand, points, pose, h_pre, approach, n_sweep, rigid)
     return jnp.min(sweep[:, 2] - r_sweep)
 
