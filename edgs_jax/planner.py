@@ -7,6 +7,7 @@ The stages, as in the paper and ``design.md``; each is one call and timed:
     nominal    = nominal_pose(features, target)                 # pinch axis D aligned with V
     affordance = K_o of D (close the fingers at D, score)       # covariance ~ I / K_o
     candidates = sample N poses ~ N(D, Σ/K_o), close, score     # 12-D actions, epsilon, force closure
+    refined    = (optional) gradient descent of the near misses   # kernels.refine_grasps, closed again
     ranked     = feasible force closure, by epsilon, reachable  # arm clear of the neighbours first
                                                                 # (optionally verified in simulation)
     motions    = IK + STOMP for the top 3                       # motion cost sqrt(sum |dq|^2)
@@ -62,6 +63,7 @@ from edgs_kernels.candidates import affordance, evaluate_batch
 from edgs_kernels.clutter import approach_table_clearance, clutter_clearance
 from edgs_kernels.closing import placed_field
 from edgs_kernels.hand_points import hand_points
+from edgs_kernels.refine import refine_grasps
 from edgs_kernels.rotations import mat_to_rotvec, quat_to_mat, rotvec_to_mat
 from edgs_kernels.sampling import sample_wrist_poses
 from edgs_kernels.stomp import StompConfig
@@ -120,6 +122,12 @@ class PlannerConfig:
     with a ``path_check``, where no planned motion passed that) instead of returning the
     best-ranked unchecked plan (default False: that plan is returned, ``verified`` says so).
     (A ``path_check`` given to ``plan_grasp`` runs on the planned top k: ``dgr.check_order``.)
+    refine_steps: gradient steps of ``kernels.refine_grasps`` on each mode's ``refine_count`` best
+    candidates that are not clear force closure (blocked force closure first, then feasible, then
+    the rest, by epsilon), every finger drawn onto the surface and the hand out of the clutter
+    margin; each refined pose is closed and scored again by the same kernel (no approach slide)
+    and joins the mode's candidates (0: off). refine_rate: its Adam learning rate, in
+    ``kernels.refine.ACTION_SCALE`` units.
     """
 
     num_candidates: int = 1024
@@ -147,8 +155,14 @@ class PlannerConfig:
     verify_modes: int = 1
     require_verified: bool = False
     stomp: StompConfig = StompConfig()
+    refine_steps: int = 0
+    refine_count: int = 64
+    refine_rate: float = 0.5
 
     def __post_init__(self):
+        if self.refine_steps < 0 or (self.refine_steps and not 1 <= self.refine_count <= self.num_candidates):
+            raise InputError(f"refine_steps must be >= 0 and refine_count in [1, num_candidates]; got "
+                             f"{self.refine_steps}, {self.refine_count}")
         if self.verify_modes < 1:
             raise InputError(f"verify_modes must be >= 1 (1: only the first mode), got {self.verify_modes}")
         if not self.motion_slack >= 0:
@@ -174,7 +188,7 @@ class GraspPlan:
     """The result of ``plan_grasp``.
 
     action: (12,) A_best = [wrist position (3) m, rotation vector (3), h (6)],
-    world. candidates: (N, 12) every sampled action. epsilon: (N,) signed.
+    world. candidates: (N, 12) every sampled action (N + refine_count with refinement). epsilon: (N,) signed.
     force_closure: (N,) bool (feasible force closure). feasible: (N,) bool.
     top3: (k, 12) the actions given to motion planning, best epsilon first;
     top3_index: (k,) their rows in ``candidates``; best: index into top3.
@@ -246,6 +260,39 @@ def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int, tab
                               table_stop)
 
     return jax.jit(run)
+
+
+@functools.lru_cache(maxsize=4)
+def _refine_fn(steps: int, num_edges: int, n_sweep: int):
+    """jit(target field, clutter field, actions (R, 12), palm_active (R,), mu, center, L, torsion, margin,
+    approach, rate) -> refined actions (R, 12): every finger drawn onto the surface, the clutter sweep
+    with the execution's approach pre-shape (``sim.PREGRASP_MARGIN``) and the wrist."""
+    hand = robots.inspire_hand()
+    points = hand_points(hand)
+    wrist = wrist_points()
+
+    def run(field, cfield, actions, palm, mu, center, scale, torsion, margin, approach, rate):
+        active = jnp.ones((actions.shape[0], len(points.closing)), bool)
+        return refine_grasps(hand, points, placed_field(field), actions, active, palm, mu, center, scale, torsion,
+                             steps=steps, learning_rate=rate, clutter=cfield, clutter_margin=margin,
+                             approach=approach, approach_open=PREGRASP_MARGIN, rigid=wrist, num_edges=num_edges,
+                             n_sweep=n_sweep).actions
+
+    return jax.jit(run)
+
+
+def _refine_order(c, clear: np.ndarray, count: int) -> np.ndarray:
+    """(count,) rows of a batch to refine: not clear force closure; blocked force closure, then feasible,
+    then the rest, each by epsilon."""
+    eps = np.asarray(c.epsilon, dtype=float)
+    fc, feas = np.asarray(c.force_closure), np.asarray(c.feasible)
+    score = np.where(fc & clear, -np.inf, np.where(fc, 20.0 + eps, np.where(feas, 10.0 + eps, eps)))
+    return np.argsort(-score, kind="stable")[:count]
+
+
+def _concat(a, b):
+    """Two candidate batches (or arrays) as one, a's rows first."""
+    return jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
 
 
 def approach_preshape(h: jax.Array) -> jax.Array:
@@ -491,6 +538,20 @@ def plan_grasp(
         batch = evaluate(target.field, poses, h_pre, *common, *limits)
         objects_m, table_m = (np.asarray(a, dtype=float) for a in clearance(cfield, batch.action, approach))
         clear = _clear((objects_m, table_m), config)
+        if config.refine_steps > 0:
+            clock.lap("candidates", batch.epsilon)
+            rows = _refine_order(batch, clear, config.refine_count)
+            refined = _refine_fn(config.refine_steps, config.num_edges, config.clutter_sweep)(
+                target.field, cfield, batch.action[rows], batch.closing.palm_active[rows], *common,
+                jnp.asarray(config.torsion, f32), jnp.asarray(config.clutter_margin, f32), approach,
+                jnp.asarray(config.refine_rate, f32))
+            pre = jnp.zeros_like(refined[:, 6:]).at[:, 5].set(refined[:, 11])
+            again = evaluate(target.field, refined[:, :6], pre, *common, *limits[:2], jnp.zeros((), f32),
+                             jnp.zeros((), f32))
+            o2, t2 = (np.asarray(a, dtype=float) for a in clearance(cfield, again.action, approach))
+            batch, objects_m, table_m = _concat(batch, again), np.concatenate([objects_m, o2]), np.concatenate([table_m, t2])
+            clear = _clear((objects_m, table_m), config)
+            clock.lap("refine")
         blocked = np.asarray(batch.force_closure) & ~clear
         return _Mode(_with_clearance(batch, jnp.asarray(clear)), k_o, grid[best_d], pivots[best_d], objects_m,
                      table_m, blocked)

@@ -196,13 +196,16 @@ def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
     p.add_argument("--require-verified", action="store_true",
                    help="with --verify: an attempt where no checked candidate (or, with path, no planned motion) "
                         "passes is not executed; it counts as no candidate")
+    p.add_argument("--refine-steps", type=int, default=PlannerConfig.refine_steps,
+                   help="gradient refinement steps on each mode's near-miss candidates (PlannerConfig.refine_steps; "
+                        f"default {PlannerConfig.refine_steps}: off)")
     return p
 
 
 def planner_config(quick: bool, verify_modes: int = PlannerConfig.verify_modes,
-                   require_verified: bool = False) -> PlannerConfig:
-    """The planner settings of an experiment: 512 candidates for --quick, else the defaults; ``verify_modes``
-    and ``require_verified`` as given (``PlannerConfig`` refuses verify_modes below 1)."""
+                   require_verified: bool = False, refine_steps: int = PlannerConfig.refine_steps) -> PlannerConfig:
+    """The planner settings of an experiment: 512 candidates for --quick, else the defaults; ``verify_modes``,
+    ``require_verified`` and ``refine_steps`` as given (``PlannerConfig`` refuses verify_modes below 1)."""
     return PlannerConfig(num_candidates=512 if quick else PlannerConfig.num_candidates, verify_modes=verify_modes,
-                         require_verified=require_verified)
+                         require_verified=require_verified, refine_steps=refine_steps)
 

@@ -53,7 +53,7 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     T.setup()
     poses = 1 if args.quick else args.poses
-    config = T.planner_config(args.quick, args.verify_modes, args.require_verified)
+    config = T.planner_config(args.quick, args.verify_modes, args.require_verified, args.refine_steps)
     journal = T.Journal(args.json)
     todo = list(trials(args.seed, poses))
     start = time.perf_counter()
@@ -77,7 +77,7 @@ def main(argv=None) -> dict:
     print(f"failure causes: {T.causes(records)}")
     result = {
         "experiment": "single_object", "seed": args.seed, "quick": args.quick, "verify": args.verify,
-        "verify_modes": args.verify_modes, "require_verified": args.require_verified, "poses": poses,
+        "verify_modes": args.verify_modes, "require_verified": args.require_verified, "refine_steps": args.refine_steps, "poses": poses,
         "success_rate": T.rate(records), "mean_object_success": mean / 100,
         "per_object": per_object, "failure_causes": T.causes(records),
         "paper": {"columns": PAPER_COLUMNS, "rows": PAPER_ROWS, "edgs_mean": PAPER_MEAN},

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from edgs_jax import objects, robots
+from edgs_jax import planner as P
 from edgs_jax.dgr import ARM_CLUTTER_MARGIN, arm_clutter_clearance, grasp_joints, padded_cloud
 from edgs_jax.errors import InputError, NoGraspError, UnreachableError
 from edgs_jax.planner import PlannerConfig, approach_preshape, default_base_pose, plan_grasp
@@ -476,3 +477,28 @@ def test_require_verified_refuses_a_plan_nothing_passed(mug_view):
     plan = plan_grasp(*args, mu=obj.mu, config=strict, seed=0, verifier=lambda a: np.ones(len(a), bool))
     lenient = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=0, verifier=lambda a: np.ones(len(a), bool))
     np.testing.assert_array_equal(plan.action, lenient.action)
+
+
+def test_refinement_appends_candidates_the_kernel_scores_again(mug_view):
+    obj, obs = mug_view
+    args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
+    n, r = CONFIG.num_candidates, 32
+    refining = PlannerConfig(num_candidates=n, stomp=CONFIG.stomp, refine_steps=10, refine_count=r)
+    base = plan_grasp(*args, mu=obj.mu, config=CONFIG, seed=3)
+    plan = plan_grasp(*args, mu=obj.mu, config=refining, seed=3)
+    assert plan.candidates.shape == (n + r, 12) and plan.epsilon.shape == (n + r,)
+    np.testing.assert_array_equal(plan.candidates[:n], base.candidates)  # the sampled ones are untouched
+    assert "refine" in plan.timings
+    # The refined rows are ordinary candidates: their poses closed again by the planner's kernel, no approach slide.
+    f32 = jnp.float32
+    evaluate = P._candidates_fn(CONFIG.num_edges, CONFIG.min_active, CONFIG.closing_steps, CONFIG.closing_refine,
+                                CONFIG.table_stop)
+    pre = np.zeros((r, 6))
+    pre[:, 5] = plan.candidates[n:, 11]
+    again = evaluate(plan.target.field, jnp.asarray(plan.candidates[n:, :6], f32), jnp.asarray(pre, f32),
+                     f32(plan.mu), jnp.asarray(plan.target.center, f32), f32(plan.target.torque_scale),
+                     f32(CONFIG.max_penetration), f32(CONFIG.torsion), f32(0.0), f32(0.0))
+    np.testing.assert_allclose(np.asarray(again.action), plan.candidates[n:], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(again.epsilon), plan.epsilon[n:], atol=1e-6)
+    with pytest.raises(InputError, match="refine_count"):
+        PlannerConfig(num_candidates=64, refine_steps=5, refine_count=65)
