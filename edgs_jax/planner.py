@@ -265,18 +265,20 @@ def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int, tab
 @functools.lru_cache(maxsize=4)
 def _refine_fn(steps: int, num_edges: int, n_sweep: int):
     """jit(target field, clutter field, actions (R, 12), palm_active (R,), mu, center, L, torsion, margin,
-    approach, rate) -> refined actions (R, 12): every finger drawn onto the surface, the clutter sweep
-    with the execution's approach pre-shape (``sim.PREGRASP_MARGIN``) and the wrist."""
+    approach, rate) -> refined actions (R, 12): every finger drawn onto the surface, the penetration
+    and clutter terms on the clearance check's points and the wrist, the approach with the execution's
+    pre-shape (``sim.PREGRASP_MARGIN``)."""
     hand = robots.inspire_hand()
     points = hand_points(hand)
+    coarse = hand_points(hand, capsule_spacing=CLEARANCE_SPACING, box_spacing=2 * CLEARANCE_SPACING)
     wrist = wrist_points()
 
     def run(field, cfield, actions, palm, mu, center, scale, torsion, margin, approach, rate):
         active = jnp.ones((actions.shape[0], len(points.closing)), bool)
         return refine_grasps(hand, points, placed_field(field), actions, active, palm, mu, center, scale, torsion,
                              steps=steps, learning_rate=rate, clutter=cfield, clutter_margin=margin,
-                             approach=approach, approach_open=PREGRASP_MARGIN, rigid=wrist, num_edges=num_edges,
-                             n_sweep=n_sweep).actions
+                             approach=approach, approach_open=PREGRASP_MARGIN, rigid=wrist, body_points=coarse,
+                             num_edges=num_edges, n_sweep=n_sweep).actions
 
     return jax.jit(run)
 

@@ -112,6 +112,7 @@ def grasp_energy(
     approach_open=0.0,
     rigid: tuple | None = None,
     weights: RefineWeights = RefineWeights(),
+    body_points: HandPoints | None = None,
     directions: jax.Array | None = None,
     num_edges: int = 8,
     n_sweep: int = 5,
@@ -123,7 +124,9 @@ def grasp_energy(
     mu, center (3,), torque_scale, torsion: as ``contact_wrenches``. clutter: optional field of the
     other objects (world), with clutter_margin () m, approach () m and approach_open () h units
     (the pre-shape of the approach sweep), rigid: optional (points (W, 3), radii (W,)) fixed in
-    the hand frame (the wrist). directions: optional (4, 6) support directions of the quality term
+    the hand frame (the wrist). body_points: the sample points of the penetration and clutter
+    terms (default ``points``; a coarser set of the same hand is cheaper, e.g. the planner's clearance
+    points), the contacts always use ``points``. directions: optional (4, 6) support directions of the quality term
     (default: the exact solver's at the current wrenches, held constant); n_sweep, num_edges:
     static ints.
     """
@@ -140,9 +143,10 @@ def grasp_energy(
     gaps = jnp.concatenate([touch.clearance, touch.palm_clearance[None]])
     gap = jnp.sum(jnp.where(mask, (gaps / GAP_SCALE) ** 2, 0.0))
     # Every sample point at h, in the world and in the object's frame.
+    body = points if body_points is None else body_points
     R = rotvec_to_mat(pose[3:])
-    radius = points.radius.astype(dtype)
-    p_world = points_at(hand, points, h) @ R.T + pose[None, :3]
+    radius = body.radius.astype(dtype)
+    p_world = points_at(hand, body, h) @ R.T + pose[None, :3]
     R_wf = quat_to_mat(scene.quat.astype(dtype))
     p_field = (p_world - scene.pos.astype(dtype)[None, :]) @ R_wf
     penetration = (_sq_excess(sdf(scene.field, p_field) - radius, 0.0, PENETRATION_SCALE)
@@ -151,7 +155,7 @@ def grasp_energy(
     if clutter is not None:
         closing = np.asarray(points.closing)
         h_open = h.at[closing].set(jnp.clip(h[closing] - approach_open, 0.0, 1.0))
-        sweep, r_sweep = approach_sweep(hand, points, pose, h_open, jnp.asarray(approach, dtype), n_sweep, rigid)
+        sweep, r_sweep = approach_sweep(hand, body, pose, h_open, jnp.asarray(approach, dtype), n_sweep, rigid)
         crowd = (_sq_excess(sdf(clutter, sweep) - r_sweep, clutter_margin, CLUTTER_SCALE)
                  + _sq_excess(sdf(clutter, p_world) - radius, clutter_margin, CLUTTER_SCALE))
     total = (-weights.quality * quality / QUALITY_SCALE + weights.gap * gap + weights.penetration * penetration
@@ -178,6 +182,7 @@ def refine_grasps(
     approach_open=0.0,
     rigid: tuple | None = None,
     weights: RefineWeights = RefineWeights(),
+    body_points: HandPoints | None = None,
     num_edges: int = 8,
     n_sweep: int = 5,
 ) -> Refined:
@@ -197,7 +202,7 @@ def refine_grasps(
 
     def energy(z, act, palm):
         return grasp_energy(hand, points, scene, z * scale, act, palm, mu, center, torque_scale, torsion,
-                            clutter, clutter_margin, approach, approach_open, rigid, weights,
+                            clutter, clutter_margin, approach, approach_open, rigid, weights, body_points,
                             num_edges=num_edges, n_sweep=n_sweep)
 
     batch = jax.vmap(energy)
