@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from experiments._bench import emit
+from experiments._bench import emit, timed
 import trimesh
 from scipy.spatial.transform import Rotation
 
@@ -82,15 +82,8 @@ def wrist_poses(n: int, mesh: trimesh.Trimesh, center: np.ndarray, seed: int):
 def run_ours(hand, points, scene, position, rotvec, h_pre, repeats):
     f = jax.jit(jax.vmap(K.close_hand, in_axes=(None, None, None, 0, 0, 0)))
     args = (jnp.asarray(position, jnp.float32), jnp.asarray(rotvec, jnp.float32), jnp.asarray(h_pre, jnp.float32))
-    t0 = time.perf_counter()
-    result = jax.block_until_ready(f(hand, points, scene, *args))
-    cold = time.perf_counter() - t0
-    warm = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(hand, points, scene, *args))
-        warm.append(time.perf_counter() - t0)
-    return cold, float(np.median(warm)), jax.tree_util.tree_map(np.asarray, result)
+    cold, warm, result = timed(f, hand, points, scene, *args, repeats=repeats)
+    return cold, warm, jax.tree_util.tree_map(np.asarray, result)
 
 
 class TrimeshCloser:

@@ -21,7 +21,6 @@ object's voxel field). On their actions:
 from __future__ import annotations
 
 import argparse
-import time
 
 import jax
 import jax.numpy as jnp
@@ -29,25 +28,13 @@ import numpy as np
 
 from edgs_jax import enable_compilation_cache, objects, robots
 from edgs_jax import kernels as K
-from experiments._bench import emit
+from experiments._bench import emit, timed
 from edgs_kernels.refine import ACTION_SCALE
 from experiments.bench_contact import GRID_NODES, wrist_poses
 
 MU, TORSION = 0.5, 0.02
 FD_STEP = 0.01  # in ACTION_SCALE units (20 um, 0.2 mrad): the central differences' step
 MAX_PENETRATION = 0.003  # m, as the planner's
-
-
-def _timed(f, *args, repeats: int):
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(f(*args))
-    cold = time.perf_counter() - t0
-    warm = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        warm.append(time.perf_counter() - t0)
-    return out, cold, float(np.median(warm))
 
 
 def main(argv=None):
@@ -99,8 +86,8 @@ def main(argv=None):
         e = value(x, jnp.repeat(act, 24, axis=0), jnp.repeat(p, 24)).reshape(-1, 24)
         return (e[:, :12] - e[:, 12:]) / (2.0 * step[None, :])
 
-    g_ad, ad_cold, ad_warm = _timed(grad, actions, every, palm, repeats=repeats)
-    g_fd, fd_cold, fd_warm = _timed(jax.jit(finite_differences), actions, every, palm, repeats=repeats)
+    ad_cold, ad_warm, g_ad = timed(grad, actions, every, palm, repeats=repeats)
+    fd_cold, fd_warm, g_fd = timed(jax.jit(finite_differences), actions, every, palm, repeats=repeats)
     g_ad, g_fd = np.asarray(g_ad, float), np.asarray(g_fd, float)
     norms = np.linalg.norm(g_ad, axis=1) * np.linalg.norm(g_fd, axis=1)
     ok = norms > 0
@@ -108,7 +95,7 @@ def main(argv=None):
 
     refine = jax.jit(lambda a, act, p: K.refine_grasps(hand, points, scene, a, act, p, mu, c, scale, tors,
                                                        steps=steps, learning_rate=0.5))
-    refined, rf_cold, rf_warm = _timed(refine, actions, every, palm, repeats=repeats)
+    rf_cold, rf_warm, refined = timed(refine, actions, every, palm, repeats=repeats)
     ra = refined.actions
     after = evaluate(ra[:, :6], jnp.zeros_like(ra[:, 6:]).at[:, 5].set(ra[:, 11]), f32(0.0), f32(0.0))
     fc0, fc1 = np.asarray(before.force_closure), np.asarray(after.force_closure)

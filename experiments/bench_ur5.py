@@ -23,7 +23,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from experiments._bench import emit
+from experiments._bench import emit, timed
 
 from edgs_jax import enable_compilation_cache
 from edgs_jax import kernels as K
@@ -69,19 +69,6 @@ def _dh(theta, d, a, cos_alpha, sin_alpha):
     return np.array([[ct, -st * cos_alpha, st * sin_alpha, a * ct], [st, ct * cos_alpha, -ct * sin_alpha, a * st], [0, sin_alpha, cos_alpha, d], [0, 0, 0, 1.0]])
 
 
-def _timed(f, *args, repeats=5):
-    """(cold s, warm median s, result) of a jitted f."""
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(f(*args))
-    cold = time.perf_counter() - t0
-    warm = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        warm.append(time.perf_counter() - t0)
-    return cold, float(np.median(warm)), out
-
-
 def bench_ik(batches, n_numpy, seed):
     rng = np.random.default_rng(seed)
     fk = jax.jit(jax.vmap(K.ur5_fk))
@@ -96,7 +83,7 @@ def bench_ik(batches, n_numpy, seed):
     for dtype in (jnp.float32, jnp.float64):
         for n in batches:
             T = jnp.asarray(poses64[:n], dtype)
-            cold, warm, (sols, valid) = _timed(ik, T, repeats=3 if n > 10000 else 10)
+            cold, warm, (sols, valid) = timed(ik, T, repeats=3 if n > 10000 else 10)
             back = np.asarray(fk_sols(sols.astype(jnp.float64)))
             err = np.abs(back - poses64[:n, None]).max(axis=(-1, -2))[np.asarray(valid)]
             rows.append(dict(dtype=jnp.dtype(dtype).name, batch=n, cold_s=cold, warm_s=warm, solves_per_s=n / warm,
@@ -131,7 +118,7 @@ def bench_stomp(config, n_points, seed):
         three_seq = jax.jit(lambda a, b, k, s: K.stomp_plan_goals(a, b, k, s, caps, config, sequential=True))
         line = jax.jit(lambda a, b, s: K.trajectory_costs(K.straight_line(a, b, config.num_timesteps), s, caps))(q_s, q_g, scene)
         for name, f, goal in (("1 goal", one, q_g), ("3 vmap", three, goals), ("3 map", three_seq, goals)):
-            cold, warm, res = _timed(f, q_s, goal, key, scene, repeats=5)
+            cold, warm, res = timed(f, q_s, goal, key, scene, repeats=5)
             rows.append(dict(dtype=jnp.dtype(dtype).name, goals=name, cold_s=cold, warm_s=warm,
                              warm_per_goal_s=warm / goal.reshape(-1, 6).shape[0],
                              collision_free=bool(np.all(np.asarray(res.collision_free))),
