@@ -63,7 +63,7 @@ from edgs_kernels.candidates import affordance, evaluate_batch
 from edgs_kernels.clutter import approach_table_clearance, clutter_clearance
 from edgs_kernels.closing import placed_field
 from edgs_kernels.hand_points import hand_points
-from edgs_kernels.refine import refine_grasps
+from edgs_kernels.refine import Clutter, refine_grasps
 from edgs_kernels.rotations import mat_to_rotvec, quat_to_mat, rotvec_to_mat
 from edgs_kernels.sampling import sample_wrist_poses
 from edgs_kernels.stomp import StompConfig
@@ -276,8 +276,8 @@ def _refine_fn(steps: int, num_edges: int, n_sweep: int):
     def run(field, cfield, actions, palm, mu, center, scale, torsion, margin, approach, rate):
         active = jnp.ones((actions.shape[0], len(points.closing)), bool)
         return refine_grasps(hand, points, placed_field(field), actions, active, palm, mu, center, scale, torsion,
-                             steps=steps, learning_rate=rate, clutter=cfield, clutter_margin=margin,
-                             approach=approach, approach_open=PREGRASP_MARGIN, rigid=wrist, body_points=coarse,
+                             steps=steps, learning_rate=rate,
+                             clutter=Clutter(cfield, margin, approach, PREGRASP_MARGIN, wrist), body_points=coarse,
                              num_edges=num_edges, n_sweep=n_sweep).actions
 
     return jax.jit(run)

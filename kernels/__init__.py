@@ -71,7 +71,7 @@ from edgs_kernels.quality import (
     grasp_quality,
     soft_epsilon,
 )
-from edgs_kernels.refine import Energy, Refined, RefineWeights, grasp_energy, refine_grasps
+from edgs_kernels.refine import Clutter, Energy, Refined, RefineWeights, grasp_energy, refine_grasps
 
 __all__ = [
     "Candidate",
@@ -161,6 +161,7 @@ __all__ = [
     "epsilon_surrogate",
     "soft_epsilon",
     "enclosing_radius",
+    "Clutter",
     "Energy",
     "Refined",
     "RefineWeights",

@@ -17,10 +17,11 @@ palm does:
 - penetration: ``sum (max(-c, 0) / PENETRATION_SCALE)^2`` over every hand
   sample point, c its clearance from the object and from the table (world
   z = 0).
-- clutter (with a clutter field): ``sum (max(margin - c, 0) / CLUTTER_SCALE)^2``
+- clutter (with a ``Clutter``): ``sum (max(margin - c, 0) / CLUTTER_SCALE)^2``
   over the closed hand and the approach sweep (the hand opened by
   ``approach_open`` on its closing DOFs, ``approach`` m back along its palm
-  normal; ``clutter.approach_sweep``), c the clearance from the other objects.
+  normal; ``kernels.clutter.approach_sweep``), c the clearance from the other
+  objects.
 
 The energy is their weighted sum (``RefineWeights``). ``refine_grasps`` runs
 Adam on the actions in the units of ``ACTION_SCALE`` (about one such step per
@@ -91,6 +92,22 @@ class Refined(NamedTuple):
     history: jax.Array
 
 
+class Clutter(NamedTuple):
+    """The other objects for the clutter term.
+
+    field: ``SDFField`` of them in world coordinates; margin: () m the hand keeps from them;
+    approach: () m of straight approach along minus the palm normal that is swept too;
+    approach_open: () h units the closing DOFs are opened by on that approach; rigid: optional
+    (points (W, 3) m, radii (W,) m) fixed in the hand frame (the wrist behind it).
+    """
+
+    field: SDFField
+    margin: jax.Array | float = 0.0
+    approach: jax.Array | float = 0.0
+    approach_open: jax.Array | float = 0.0
+    rigid: tuple | None = None
+
+
 def _sq_excess(c: jax.Array, limit, scale: float) -> jax.Array:
     return jnp.sum((jnp.maximum(limit - c, 0.0) / scale) ** 2)
 
@@ -106,11 +123,7 @@ def grasp_energy(
     center: jax.Array,
     torque_scale: jax.Array,
     torsion: jax.Array,
-    clutter: SDFField | None = None,
-    clutter_margin=0.0,
-    approach=0.0,
-    approach_open=0.0,
-    rigid: tuple | None = None,
+    clutter: Clutter | None = None,
     weights: RefineWeights = RefineWeights(),
     body_points: HandPoints | None = None,
     directions: jax.Array | None = None,
@@ -121,14 +134,12 @@ def grasp_energy(
     """The energy of one action (12,) (module docstring); differentiable in the action.
 
     active: (C,) bool fingers that should touch (``points.closing`` order); palm_active: () bool.
-    mu, center (3,), torque_scale, torsion: as ``contact_wrenches``. clutter: optional field of the
-    other objects (world), with clutter_margin () m, approach () m and approach_open () h units
-    (the pre-shape of the approach sweep), rigid: optional (points (W, 3), radii (W,)) fixed in
-    the hand frame (the wrist). body_points: the sample points of the penetration and clutter
-    terms (default ``points``; a coarser set of the same hand is cheaper, e.g. the planner's clearance
-    points), the contacts always use ``points``. directions: optional (4, 6) support directions of the quality term
-    (default: the exact solver's at the current wrenches, held constant); n_sweep, num_edges:
-    static ints.
+    mu, center (3,), torque_scale, torsion: as ``contact_wrenches``. clutter: optional ``Clutter``
+    (the other objects, the margin and the approach swept; None: no clutter term). body_points:
+    the sample points of the penetration and clutter terms (default ``points``; a coarser set of
+    the same hand is cheaper, e.g. the planner's clearance points); the contacts always use
+    ``points``. directions: optional (4, 6) support directions of the quality term (default: the
+    exact solver's at the current wrenches, held constant); n_sweep, num_edges: static ints.
     """
     dtype = action.dtype
     pose, h = action[:6], jnp.clip(action[6:], 0.0, 1.0)
@@ -154,10 +165,11 @@ def grasp_energy(
     crowd = jnp.zeros((), dtype)
     if clutter is not None:
         closing = np.asarray(points.closing)
-        h_open = h.at[closing].set(jnp.clip(h[closing] - approach_open, 0.0, 1.0))
-        sweep, r_sweep = approach_sweep(hand, body, pose, h_open, jnp.asarray(approach, dtype), n_sweep, rigid)
-        crowd = (_sq_excess(sdf(clutter, sweep) - r_sweep, clutter_margin, CLUTTER_SCALE)
-                 + _sq_excess(sdf(clutter, p_world) - radius, clutter_margin, CLUTTER_SCALE))
+        h_open = h.at[closing].set(jnp.clip(h[closing] - clutter.approach_open, 0.0, 1.0))
+        sweep, r_sweep = approach_sweep(hand, body, pose, h_open, jnp.asarray(clutter.approach, dtype), n_sweep,
+                                        clutter.rigid)
+        crowd = (_sq_excess(sdf(clutter.field, sweep) - r_sweep, clutter.margin, CLUTTER_SCALE)
+                 + _sq_excess(sdf(clutter.field, p_world) - radius, clutter.margin, CLUTTER_SCALE))
     total = (-weights.quality * quality / QUALITY_SCALE + weights.gap * gap + weights.penetration * penetration
              + weights.clutter * crowd)
     return Energy(total, quality, gap, penetration, crowd)
@@ -176,11 +188,7 @@ def refine_grasps(
     torsion: jax.Array,
     steps: int = 30,
     learning_rate=1.0,
-    clutter: SDFField | None = None,
-    clutter_margin=0.0,
-    approach=0.0,
-    approach_open=0.0,
-    rigid: tuple | None = None,
+    clutter: Clutter | None = None,
     weights: RefineWeights = RefineWeights(),
     body_points: HandPoints | None = None,
     num_edges: int = 8,
@@ -202,8 +210,7 @@ def refine_grasps(
 
     def energy(z, act, palm):
         return grasp_energy(hand, points, scene, z * scale, act, palm, mu, center, torque_scale, torsion,
-                            clutter, clutter_margin, approach, approach_open, rigid, weights, body_points,
-                            num_edges=num_edges, n_sweep=n_sweep)
+                            clutter, weights, body_points, num_edges=num_edges, n_sweep=n_sweep)
 
     batch = jax.vmap(energy)
 

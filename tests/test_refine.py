@@ -13,7 +13,7 @@ from edgs_kernels.closing import contacts_at, placed_field
 from edgs_kernels.clutter import clutter_clearance
 from edgs_kernels.hand_points import hand_points
 from edgs_kernels.quality import candidate_directions
-from edgs_kernels.refine import grasp_energy, refine_grasps
+from edgs_kernels.refine import Clutter, grasp_energy, refine_grasps
 from edgs_kernels.sdf import SDFField
 from edgs_kernels.wrench import contact_wrenches
 
@@ -59,8 +59,8 @@ def _sampled(rng, n):
 
 _refine32 = jax.jit(lambda scene, a, palm, clutter, margin: refine_grasps(
     hand, points, scene, a, jnp.ones((a.shape[0], 5), bool), palm, jnp.float32(MU), jnp.asarray(CENTRE, jnp.float32),
-    jnp.float32(RADIUS), jnp.float32(TORSION), steps=STEPS, learning_rate=0.5, clutter=clutter, clutter_margin=margin,
-    approach=jnp.float32(0.08), approach_open=0.3))
+    jnp.float32(RADIUS), jnp.float32(TORSION), steps=STEPS, learning_rate=0.5,
+    clutter=Clutter(clutter, margin, jnp.float32(0.08), 0.3)))
 
 
 def test_energy_gradient_matches_finite_differences():
@@ -87,8 +87,8 @@ def test_energy_gradient_matches_finite_differences():
 
         def energy(a):
             return grasp_energy(hand, points, scene, a, jnp.asarray(active), jnp.asarray(palm), f64(MU),
-                                jnp.asarray(CENTRE), f64(RADIUS), f64(TORSION), clutter=clutter,
-                                clutter_margin=0.005, approach=f64(0.08), approach_open=0.3, directions=u)
+                                jnp.asarray(CENTRE), f64(RADIUS), f64(TORSION),
+                                clutter=Clutter(clutter, 0.005, f64(0.08), 0.3), directions=u)
 
         terms = energy(jnp.asarray(action))
         if not (float(terms.gap) > 0 and float(terms.clutter) > 0 and float(terms.penetration) > 0):
