@@ -541,6 +541,8 @@ def plan_grasp(
         objects_m, table_m = (np.asarray(a, dtype=float) for a in clearance(cfield, batch.action, approach))
         clear = _clear((objects_m, table_m), config)
         if config.refine_steps > 0:
+            # The near misses descend the grasp energy; their poses are closed again by the same kernel
+            # (no approach slide: the descent chose the depth) and join the mode as rows N.. of the batch.
             clock.lap("candidates", batch.epsilon)
             rows = _refine_order(batch, clear, config.refine_count)
             refined = _refine_fn(config.refine_steps, config.num_edges, config.clutter_sweep)(
