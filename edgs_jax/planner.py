@@ -549,12 +549,13 @@ def plan_grasp(
                 target.field, cfield, batch.action[rows], batch.closing.palm_active[rows], *common,
                 jnp.asarray(config.torsion, f32), jnp.asarray(config.clutter_margin, f32), approach,
                 jnp.asarray(config.refine_rate, f32))
-            pre = jnp.zeros_like(refined[:, 6:]).at[:, 5].set(refined[:, 11])
-            again = evaluate(target.field, refined[:, :6], pre, *common, *limits[:2], jnp.zeros((), f32),
-                             jnp.zeros((), f32))
+            pre = jnp.zeros_like(refined[:, 6:]).at[:, 5].set(refined[:, 11])  # open, the thumb's rotation kept
+            max_penetration, torsion = limits[:2]
+            no_slide = (jnp.zeros((), f32), jnp.zeros((), f32))  # travel, standoff
+            again = evaluate(target.field, refined[:, :6], pre, *common, max_penetration, torsion, *no_slide)
             o2, t2 = (np.asarray(a, dtype=float) for a in clearance(cfield, again.action, approach))
             batch, objects_m, table_m = _concat(batch, again), np.concatenate([objects_m, o2]), np.concatenate([table_m, t2])
-            clear = _clear((objects_m, table_m), config)
+            clear = np.concatenate([clear, _clear((o2, t2), config)])
             clock.lap("refine")
         blocked = np.asarray(batch.force_closure) & ~clear
         return _Mode(_with_clearance(batch, jnp.asarray(clear)), k_o, grid[best_d], pivots[best_d], objects_m,
