@@ -96,7 +96,9 @@ class PlannerConfig:
     table. closing_steps, closing_refine: the closing kernel's grid and
     bisection steps. table_stop: a closing finger also stops where it has pressed
     ``max_penetration`` into the table (inactive there: ``kernels.close_hand``) instead of curling
-    through it, so a low target's grasp is not rejected for a finger that misses it. field_nodes: the target field's nodes per axis.
+    through it, so a low target's grasp is not rejected for a finger that misses it. table_guard: each
+    sampled pose is first raised clear of the table and its guarded approach stops at the table as well
+    as at the object (``kernels.evaluate_candidate``). field_nodes: the target field's nodes per axis.
     approach_travel: m of the guarded approach either side of each sampled
     pose (the hand slides along its palm normal until it first touches);
     approach_standoff: m it then stops short of that touch.
@@ -140,6 +142,7 @@ class PlannerConfig:
     closing_steps: int = 24
     closing_refine: int = 5
     table_stop: bool = True
+    table_guard: bool = False
     field_nodes: int = 40
     pregrasp_distance: float = 0.08
     approach_travel: float = 0.03
@@ -249,7 +252,8 @@ class GraspPlan:
 
 
 @functools.lru_cache(maxsize=8)
-def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int, table_stop: bool):
+def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int, table_stop: bool,
+                   table_guard: bool = False):
     """jit(field, poses (N, 6), h_pre (N, 6), mu, center, L, max_penetration, torsion, travel) -> Candidate batch."""
     hand = robots.inspire_hand()
     points = hand_points(hand)
@@ -257,7 +261,7 @@ def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int, tab
     def run(field, poses, h_pre, mu, center, scale, max_penetration, torsion, travel, standoff):
         return evaluate_batch(hand, points, placed_field(field), poses, h_pre, mu, center, scale,
                               max_penetration, torsion, travel, standoff, num_edges, min_active, steps, refine,
-                              table_stop)
+                              table_stop, table_guard)
 
     return jax.jit(run)
 
@@ -508,7 +512,7 @@ def plan_grasp(
 
     modes = nominal_modes(features, target, T_world_base[:3, 3], _palm_x())
     evaluate = _candidates_fn(config.num_edges, config.min_active, config.closing_steps, config.closing_refine,
-                              config.table_stop)
+                              config.table_stop, config.table_guard)
     f32 = jnp.float32
     common = (jnp.asarray(mu, f32), jnp.asarray(target.center, f32), jnp.asarray(target.torque_scale, f32))
     limits = (jnp.asarray(config.max_penetration, f32), jnp.asarray(config.torsion, f32),

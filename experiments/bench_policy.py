@@ -76,7 +76,7 @@ def candidate_throughput(obs, mu, sizes, seed: int) -> list[dict]:
     p, R, g = plan.nominal[:3], np.asarray(rotvec_to_mat(jnp.asarray(plan.nominal[3:]))), plan.pivot
     f32 = jnp.float32
     evaluate = planner._candidates_fn(config.num_edges, config.min_active, config.closing_steps, config.closing_refine,
-                                      config.table_stop)
+                                      config.table_stop, config.table_guard)
     common = (jnp.asarray(mu, f32), jnp.asarray(target.center, f32), jnp.asarray(target.torque_scale, f32),
               jnp.asarray(config.max_penetration, f32), jnp.asarray(config.torsion, f32),
               jnp.asarray(config.approach_travel, f32), jnp.asarray(config.approach_standoff, f32))

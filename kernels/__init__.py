@@ -60,7 +60,8 @@ from edgs_kernels.ur5 import UR5_DH, UR5_Q_LOWER, UR5_Q_UPPER, UR5E_DH, URDH, ur
 # module's other names with ``from edgs_kernels.sdf import ...``.
 from edgs_kernels.sdf import SDFField, point_triangle_distance_sq, sdf, sdf_and_normal, sdf_normal
 from edgs_kernels.hand_points import HandPoints, hand_points, points_in_hand
-from edgs_kernels.closing import Closing, PlacedField, Touch, approach_until_contact, close_hand, contacts_at, placed_field
+from edgs_kernels.closing import (Closing, PlacedField, Touch, approach_until_contact, close_hand, contacts_at,
+                                  placed_field, raise_above_table)
 from edgs_kernels.intersection import Intersection, ThumbCurve, intersection_features, thumb_contact_curve
 from edgs_kernels.wrench import contact_wrenches, friction_cone, torque_scale, wrenches_per_contact
 from edgs_kernels.quality import (
@@ -144,6 +145,7 @@ __all__ = [
     "placed_field",
     "Closing",
     "approach_until_contact",
+    "raise_above_table",
     "close_hand",
     "Touch",
     "contacts_at",

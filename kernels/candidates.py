@@ -32,7 +32,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from edgs_kernels.closing import Closing, PlacedField, approach_until_contact, close_hand
+from edgs_kernels.closing import Closing, PlacedField, approach_until_contact, close_hand, raise_above_table
 from edgs_kernels.rotations import rotvec_to_mat
 from edgs_kernels.hand_points import HandPoints
 from edgs_kernels.intersection import Intersection, intersection_features
@@ -82,6 +82,7 @@ def evaluate_candidate(
     steps: int = 32,
     refine: int = 6,
     table_stop: bool = False,
+    table_guard: bool = False,
 ) -> Candidate:
     """Close, build wrenches and score one wrist pose.
 
@@ -93,10 +94,16 @@ def evaluate_candidate(
     either side of the sampled pose; standoff: () m the hand stops short of
     the first touch (the returned action holds that pose). num_edges, min_active, steps,
     refine: static ints. table_stop: static bool, fingers also stop at the table, pressed
-    ``max_penetration`` into it (``close_hand``).
+    ``max_penetration`` into it (``close_hand``). table_guard: static bool, the sampled pose is
+    first raised clear of the table (``raise_above_table``: the pre-shaped hand at the approach's
+    start above it) and the guarded approach stops at the table (``max_penetration`` into it) as well
+    as at the object.
     """
     # Guarded approach along the palm normal, then the fingers close.
-    offset, touched, clear_at_start = approach_until_contact(hand, points, scene, pose[:3], pose[3:], h_pre, travel)
+    if table_guard:
+        pose = pose.at[:3].set(raise_above_table(hand, points, pose[:3], pose[3:], h_pre, travel))
+    offset, touched, clear_at_start = approach_until_contact(hand, points, scene, pose[:3], pose[3:], h_pre, travel,
+                                                             table=table_guard, table_depth=max_penetration)
     offset = jnp.where(touched, offset - standoff, offset)  # stop just short: the approach must not push
     pose = pose.at[:3].add(offset * rotvec_to_mat(pose[3:])[:, 0])
     closing = close_hand(hand, points, scene, pose[:3], pose[3:], h_pre, steps=steps, refine=refine,
@@ -139,10 +146,10 @@ def affordance(candidate: Candidate, num_fingers: int = 5) -> jax.Array:
 
 def evaluate_batch(hand, points, scene, poses, h_pre, mu, center, torque_scale, max_penetration, torsion, travel,
                    standoff, num_edges: int = 8, min_active: int = 2, steps: int = 32, refine: int = 6,
-                   table_stop: bool = False) -> Candidate:
+                   table_stop: bool = False, table_guard: bool = False) -> Candidate:
     """``evaluate_candidate`` over poses (N, 6) and pre-shapes (N, 6); every field gains a leading N axis."""
     one = lambda pose, pre: evaluate_candidate(  # noqa: E731
         hand, points, scene, pose, pre, mu, center, torque_scale, max_penetration, torsion, travel, standoff,
-        num_edges, min_active, steps, refine, table_stop,
+        num_edges, min_active, steps, refine, table_stop, table_guard,
     )
     return jax.vmap(one)(poses, h_pre)

@@ -361,6 +361,8 @@ def approach_until_contact(
     travel: jax.Array,
     steps: int = 10,
     refine: int = 5,
+    table: bool = False,
+    table_depth: jax.Array = 0.0,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Guarded approach: slide the pre-shaped hand along its palm normal until it first touches.
 
@@ -382,20 +384,33 @@ def approach_until_contact(
     advances (sliding past the object, clearance below the grid step all the
     way) stops where it got, untouched; a hand whose leading points already
     touch at -travel reports ``clear_at_start`` False (its offset is then
-    meaningless).
+    meaningless). table: static bool, the table (world z = 0) stops the
+    approach too, once a sample point of the hand (any, not only the leading
+    ones) is ``table_depth`` m into it (the depth a closed candidate may
+    reach, ``close_hand``'s); ``touched`` then says the approach was stopped,
+    by the object or by the table.
     """
     wrist_pos, h_pre = jnp.asarray(wrist_pos), jnp.asarray(h_pre)
     dtype = wrist_pos.dtype
     travel = jnp.asarray(travel, dtype)
     frame = _frames(scene, wrist_pos, jnp.asarray(wrist_rot))
     leading = np.asarray(points.approach) if points.approach else np.arange(len(points.body))
-    p_field = points_at(hand, points, h_pre.astype(dtype), leading) @ frame.R_field.T + frame.t_field[None, :]
+    p_hand = points_at(hand, points, h_pre.astype(dtype))
+    p_field = p_hand[leading] @ frame.R_field.T + frame.t_field[None, :]
     radius = points.radius[leading].astype(dtype)
     axis = frame.R_field[:, 0]  # hand +x in the field frame
     grid_step = 2.0 * travel / (APPROACH_GRID - 1)
+    table_c = _table_clearance(p_hand, points.radius.astype(dtype), frame)  # (P,) at offset 0
+    table_depth = jnp.asarray(table_depth, dtype)
+    drop = frame.R_world[2, 0]  # world z change per m along hand +x
+
+    def object_clearance(a):
+        return jnp.min(sdf(scene.field, p_field + a * axis[None, :]) - radius)
 
     def clearance(a):
-        return jnp.min(sdf(scene.field, p_field + a * axis[None, :]) - radius)
+        if not table:
+            return object_clearance(a)
+        return jnp.minimum(object_clearance(a), jnp.min(table_c) + a * drop + table_depth)
 
     def body(i, state):
         lo, hi, found, c_lo = state  # lo: clear offset (clearance c_lo); hi: touching offset once found
@@ -415,6 +430,21 @@ def approach_until_contact(
     init = (-travel, travel, jnp.asarray(False), c_start)
     lo, _, found, _ = jax.lax.fori_loop(0, steps + refine, body, init)
     return lo, found, c_start > 0.0
+
+
+def raise_above_table(hand: KinematicTree, points: HandPoints, wrist_pos: jax.Array, wrist_rot: jax.Array,
+                      h_pre: jax.Array, travel: jax.Array, clearance: jax.Array = 0.0) -> jax.Array:
+    """(3,) wrist_pos raised along world z just enough that the hand at ``h_pre`` (nu,), ``travel`` m
+    back along minus its palm normal (where ``approach_until_contact`` starts), keeps ``clearance`` m
+    above the table (world z = 0) with every sample point; unchanged where it already does.
+    wrist_rot: (3,) rotation vector or (3, 3), world."""
+    wrist_pos, h_pre = jnp.asarray(wrist_pos), jnp.asarray(h_pre)
+    dtype = wrist_pos.dtype
+    R = rotvec_to_mat(wrist_rot) if jnp.shape(wrist_rot) == (3,) else jnp.asarray(wrist_rot, dtype)
+    frame = _Frame(R, wrist_pos, R, wrist_pos)
+    low = jnp.min(_table_clearance(points_at(hand, points, h_pre.astype(dtype)), points.radius.astype(dtype), frame))
+    at_start = low - jnp.asarray(travel, dtype) * R[2, 0]
+    return wrist_pos.at[2].add(jnp.maximum(jnp.asarray(clearance, dtype) - at_start, 0.0))
 
 
 def _static_clearance(hand, points, field, frame, h, static) -> tuple[jax.Array, jax.Array]:

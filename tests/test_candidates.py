@@ -79,3 +79,46 @@ def test_affordance_lies_between_k_min_and_one():
     k = np.asarray(jax.vmap(affordance)(c))
     assert np.all((k >= K_MIN) & (k <= 1.0))
     assert k[0] > k[1] == K_MIN
+
+
+GUARD_TOL = 1e-5  # m, lowest hand point of a guarded candidate's pre-shape below the table (float32)
+
+
+def test_table_guard_keeps_the_hand_out_of_the_table_and_adds_feasible_candidates():
+    """A 2.5 cm sphere on the table, palm-down poses about it, many of them with the pre-shaped hand in the
+    table: with ``table_guard`` no candidate's pre-shaped hand is under the table where its approach ended
+    (its orientation kept), none goes more than ``max_penetration`` into it closed, and more candidates are
+    feasible than without."""
+    from edgs_kernels.hand_points import points_at
+    from edgs_kernels.rotations import rotvec_to_mat
+
+    hand = robots.inspire_hand()
+    points = hand_points(hand)
+    centre, radius = np.array([0.0, 0.0, 0.025]), 0.025
+    field = _sphere_field(centre, radius)
+    rng = np.random.default_rng(3)
+    n = 64
+    down = np.array([0.0, np.pi / 2, 0.0])  # hand x (the palm normal) along world -z
+    wrist = centre + np.array([-0.15, 0.0, 0.06])
+    poses = np.c_[wrist + np.c_[rng.normal(0.0, 0.01, (n, 2)), rng.uniform(-0.05, 0.01, n)],
+                  down + rng.normal(0.0, 0.1, (n, 3))].astype(np.float32)
+    h_pre = np.zeros((n, 6), np.float32)
+    h_pre[:, 5] = rng.uniform(0.5, 1.0, n)
+    f32 = jnp.float32
+
+    def run(guard):
+        fn = jax.jit(lambda p, h: evaluate_batch(
+            hand, points, placed_field(field), p, h, f32(MU), jnp.asarray(centre, f32), f32(radius), f32(0.003),
+            f32(TORSION), f32(0.03), f32(0.005), table_stop=True, table_guard=guard))
+        return jax.tree_util.tree_map(np.asarray, fn(jnp.asarray(poses), jnp.asarray(h_pre)))
+
+    plain, guarded = run(False), run(True)
+    local = np.asarray(jax.jit(jax.vmap(lambda h: points_at(hand, points, h)))(jnp.asarray(h_pre)))  # (n, P, 3)
+    R = np.asarray(jax.vmap(rotvec_to_mat)(jnp.asarray(guarded.action[:, 3:6])))
+    world = np.einsum("nij,npj->npi", R, local) + guarded.action[:, None, :3]
+    assert np.min(world[..., 2] - np.asarray(points.radius)[None, :]) >= -GUARD_TOL
+    np.testing.assert_allclose(guarded.action[:, 3:6], poses[:, 3:6])
+    starts_low = np.asarray(plain.closing.penetration_table) > 0.003
+    assert starts_low.sum() >= n // 4  # the case is built to put many hands into the table
+    assert guarded.feasible.sum() > plain.feasible.sum()
+    assert not (np.asarray(guarded.closing.penetration_table) > 0.003).any()

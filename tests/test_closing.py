@@ -473,3 +473,81 @@ def test_approach_points_lose_nothing():
     np.testing.assert_allclose(leading[0], full[0], atol=PRUNE_TOL)
     np.testing.assert_array_equal(leading[1], full[1])
     np.testing.assert_array_equal(leading[2], full[2])
+
+
+_approach_table = jax.jit(jax.vmap(lambda *a: K.approach_until_contact(*a, table=True),
+                                   in_axes=(None, None, 0, 0, 0, 0, None)))
+TABLE_CASES = (  # (rotation of the hand, wrist height m): palm down, tilted 45 degrees down, horizontal
+    (Rotation.from_euler("y", 90.0, degrees=True), 0.07),
+    (Rotation.from_euler("y", 70.0, degrees=True) * Rotation.from_euler("x", 40.0, degrees=True), 0.055),
+    (Rotation.from_euler("y", 45.0, degrees=True), 0.03),
+    (Rotation.from_euler("z", 30.0, degrees=True) * Rotation.from_euler("x", 90.0, degrees=True), 0.10),
+)
+
+
+def _table_cases():
+    cases = []
+    for rotation, z in TABLE_CASES:
+        case = make_case("sphere", 12)
+        case.update(wrist_rot=rotation, wrist_pos=np.array([0.0, 0.0, z]), obj_pos=np.array([0.5, 0.5, 0.5]))
+        cases.append(case)
+    return cases
+
+
+def test_guarded_approach_with_the_table_stops_at_mujocos_first_table_touch():
+    """With ``table=True`` the approach stops where MuJoCo's hand first meets the table plane (a dense scan),
+    nothing to grasp in reach; a horizontal approach never meets it and slides the whole travel, as without."""
+    cases = _table_cases()
+    scene, wrist_pos, wrist_rot, _ = stack_inputs(cases, np.float32)
+    h_pre = jnp.zeros((len(cases), hand.nu), jnp.float32)
+    args = (hand, points, scene, wrist_pos, wrist_rot, h_pre, jnp.float32(APPROACH_TRAVEL))
+    offset, touched, clear = (np.asarray(x) for x in _approach_table(*args))
+    plain_offset, plain_touched, _ = (np.asarray(x) for x in _approach_batch(*args))
+    assert clear.all() and not plain_touched.any()
+    np.testing.assert_allclose(plain_offset, APPROACH_TRAVEL)
+    for i, case in enumerate(cases):
+        mj = MjScene(case)
+        x_axis = case["wrist_rot"].as_matrix()[:, 0]
+        first = None
+        for a in np.arange(-APPROACH_TRAVEL, APPROACH_TRAVEL + 1e-9, APPROACH_REF_STEP):
+            mj.d.qpos[:3] = case["wrist_pos"] + a * x_axis
+            if mj.distance(APPROACH_H, range(hand.ngeom), to=mj.table)[0] <= 0.0:
+                first = a
+                break
+        if first is None:  # the horizontal approach
+            assert x_axis[2] > -1e-6 and not touched[i] and offset[i] == pytest.approx(APPROACH_TRAVEL), i
+            continue
+        assert touched[i], (i, first)
+        mj.d.qpos[:3] = case["wrist_pos"] + offset[i] * x_axis
+        gap = mj.distance(APPROACH_H, range(hand.ngeom), to=mj.table)[0]
+        assert -TABLE_TOL - 1e-6 <= gap < APPROACH_SHORT_TOL, (i, gap)
+        assert first - APPROACH_SHORT_TOL <= offset[i] <= first + APPROACH_REF_STEP, (i, offset[i], first)
+    assert sum(touched) == 3
+
+
+RAISE_TOL = 1e-5  # m, MuJoCo's table distance of the raised hand at the approach's start (float32 pose)
+_raise = jax.jit(jax.vmap(K.raise_above_table, in_axes=(None, None, 0, 0, 0, None)))
+
+
+def test_raise_above_table_lifts_a_hand_in_the_table_just_clear_of_it():
+    """Hands sampled partly under the table are raised along world z until MuJoCo puts the pre-shaped hand,
+    at the approach's start, on the table plane; hands already above it keep their pose exactly."""
+    cases = _table_cases()
+    low = [dict(c, wrist_pos=c["wrist_pos"] - np.array([0.0, 0.0, 0.08])) for c in cases]
+    high = [dict(c, wrist_pos=c["wrist_pos"] + np.array([0.0, 0.0, 0.1])) for c in cases]
+    _, wrist_pos, wrist_rot, _ = stack_inputs(low + high, np.float32)
+    h_pre = jnp.asarray(np.tile(H_PRE, (len(low + high), 1)), jnp.float32)
+    raised = np.asarray(_raise(hand, points, wrist_pos, wrist_rot, h_pre, jnp.float32(APPROACH_TRAVEL)))
+    np.testing.assert_array_equal(raised[:, :2], np.asarray(wrist_pos)[:, :2])
+    for i, case in enumerate(low + high):
+        mj = MjScene(case)
+        start = case["wrist_rot"].as_matrix()[:, 0] * -APPROACH_TRAVEL
+        if i >= len(low):
+            assert raised[i, 2] == np.float32(case["wrist_pos"][2]), i
+            mj.d.qpos[:3] = case["wrist_pos"] + start
+            assert mj.distance(H_PRE, range(hand.ngeom), to=mj.table)[0] > 0.0
+            continue
+        mj.d.qpos[:3] = case["wrist_pos"] + start
+        assert mj.distance(H_PRE, range(hand.ngeom), to=mj.table)[0] < -0.01, i  # in the table before
+        mj.d.qpos[:3] = raised[i] + start
+        assert abs(mj.distance(H_PRE, range(hand.ngeom), to=mj.table)[0]) < RAISE_TOL, i
