@@ -199,13 +199,24 @@ def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
     p.add_argument("--refine-steps", type=int, default=PlannerConfig.refine_steps,
                    help="gradient refinement steps on each mode's near-miss candidates (PlannerConfig.refine_steps; "
                         f"default {PlannerConfig.refine_steps}: off)")
+    p.add_argument("--table-guard", action="store_true",
+                   help="raise sampled poses clear of the table and stop their guarded approach at it "
+                        "(PlannerConfig.table_guard)")
     return p
 
 
-def planner_config(quick: bool, verify_modes: int = PlannerConfig.verify_modes,
-                   require_verified: bool = False, refine_steps: int = PlannerConfig.refine_steps) -> PlannerConfig:
-    """The planner settings of an experiment: 512 candidates for --quick, else the defaults; ``verify_modes``,
-    ``require_verified`` and ``refine_steps`` as given (``PlannerConfig`` refuses verify_modes below 1)."""
-    return PlannerConfig(num_candidates=512 if quick else PlannerConfig.num_candidates, verify_modes=verify_modes,
-                         require_verified=require_verified, refine_steps=refine_steps)
+def planner_config(args: argparse.Namespace) -> PlannerConfig:
+    """The planner settings of an experiment's parsed options: 512 candidates for --quick, else the defaults;
+    --verify-modes, --require-verified, --refine-steps and --table-guard as given (``PlannerConfig`` refuses
+    verify_modes below 1)."""
+    return PlannerConfig(num_candidates=512 if args.quick else PlannerConfig.num_candidates,
+                         verify_modes=args.verify_modes, require_verified=args.require_verified,
+                         refine_steps=args.refine_steps, table_guard=args.table_guard)
+
+
+def settings(args: argparse.Namespace) -> dict:
+    """The options a results file records (seed, size and planner settings)."""
+    return {"seed": args.seed, "quick": args.quick, "verify": args.verify, "verify_modes": args.verify_modes,
+            "require_verified": args.require_verified, "refine_steps": args.refine_steps,
+            "table_guard": args.table_guard}
 

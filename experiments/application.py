@@ -125,7 +125,7 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     T.setup()
     per_category = 2 if args.quick else args.trials
-    config = T.planner_config(args.quick, args.verify_modes, args.require_verified, args.refine_steps)
+    config = T.planner_config(args)
     entries = {e.name: e for e in lx.default_entries()}
     journal = T.Journal(args.json)
     start, total = time.perf_counter(), per_category * len(CATEGORIES)
@@ -146,8 +146,7 @@ def main(argv=None) -> dict:
         T.progress(len(journal.records), total, record, start)
     summary = summarise(journal.records)
     print_table(summary, args.seed)
-    result = {"experiment": "application", "seed": args.seed, "quick": args.quick, "verify": args.verify,
-              "verify_modes": args.verify_modes, "require_verified": args.require_verified, "refine_steps": args.refine_steps,
+    result = {"experiment": "application", **T.settings(args),
               "success_rate": summary["overall"], **summary, "paper": {**PAPER, "overall": PAPER_OVERALL},
               "trials": [r.__dict__ for r in journal.records]}
     journal.finish(args.json, result)

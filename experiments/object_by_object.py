@@ -93,7 +93,7 @@ def main(argv=None) -> dict:
     n_scenes = 2 if args.quick else args.scenes
     sizes = np.random.default_rng(args.seed).integers(3, 5, n_scenes) if args.quick else \
         np.random.default_rng(args.seed).integers(5, 9, n_scenes)
-    config = T.planner_config(args.quick, args.verify_modes, args.require_verified, args.refine_steps)
+    config = T.planner_config(args)
     journal = T.Journal(args.json)
     start = time.perf_counter()
     total = int(np.sum(sizes) * 1.3)
@@ -115,8 +115,7 @@ def main(argv=None) -> dict:
     cleared = sum(s["successes"] == s["objects"] for s in per_scene)
     print(f"scenes cleared: {cleared} of {n_scenes}; failure causes: {T.causes(records)}")
     result = {
-        "experiment": "object_by_object", "seed": args.seed, "quick": args.quick, "verify": args.verify,
-        "verify_modes": args.verify_modes, "require_verified": args.require_verified, "refine_steps": args.refine_steps, "success_rate": rate,
+        "experiment": "object_by_object", **T.settings(args), "success_rate": rate,
         "attempts": len(records), "successes": int(sum(r.success for r in records)), "scenes": per_scene,
         "failure_causes": T.causes(records), "paper": PAPER_ROWS, "trials": [r.__dict__ for r in records],
     }

@@ -53,7 +53,7 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     T.setup()
     poses = 1 if args.quick else args.poses
-    config = T.planner_config(args.quick, args.verify_modes, args.require_verified, args.refine_steps)
+    config = T.planner_config(args)
     journal = T.Journal(args.json)
     todo = list(trials(args.seed, poses))
     start = time.perf_counter()
@@ -76,8 +76,7 @@ def main(argv=None) -> dict:
     print(f"{'ours (sim)':14s}{_row(ours)}{mean:8.1f}%")
     print(f"failure causes: {T.causes(records)}")
     result = {
-        "experiment": "single_object", "seed": args.seed, "quick": args.quick, "verify": args.verify,
-        "verify_modes": args.verify_modes, "require_verified": args.require_verified, "refine_steps": args.refine_steps, "poses": poses,
+        "experiment": "single_object", **T.settings(args), "poses": poses,
         "success_rate": T.rate(records), "mean_object_success": mean / 100,
         "per_object": per_object, "failure_causes": T.causes(records),
         "paper": {"columns": PAPER_COLUMNS, "rows": PAPER_ROWS, "edgs_mean": PAPER_MEAN},

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from edgs_jax.planner import PlannerConfig
 from edgs_jax.scene import render_observation
 from experiments import _trials as T
 from experiments import application as A
@@ -59,3 +60,16 @@ def test_rere_grounds_the_request_on_the_target_and_flags_another_object(monkeyp
     monkeypatch.setattr(A, "request_for", lambda *args: bowl_request)
     mask, extra = A.rere_mask_fn(scene, 1, entries, np.random.default_rng(0))(obs)
     assert mask is None and extra["grounding"] == "wrong object" and extra["mask_on_target"] < A.MIN_TARGET_SHARE
+
+
+def test_planner_settings_come_from_the_options():
+    """The experiments' options reach the planner and the results file."""
+    args = T.parser("doc", "quick").parse_args(
+        ["--quick", "--verify", "path", "--verify-modes", "4", "--refine-steps", "5", "--table-guard", "--seed", "2"])
+    config = T.planner_config(args)
+    assert (config.num_candidates, config.verify_modes, config.refine_steps, config.table_guard) == (512, 4, 5, True)
+    assert not config.require_verified
+    assert T.settings(args) == {"seed": 2, "quick": True, "verify": "path", "verify_modes": 4,
+                                "require_verified": False, "refine_steps": 5, "table_guard": True}
+    default = T.planner_config(T.parser("doc", "quick").parse_args([]))
+    assert default == PlannerConfig()
