@@ -63,7 +63,7 @@ from edgs_kernels.candidates import affordance, evaluate_batch
 from edgs_kernels.clutter import approach_table_clearance, clutter_clearance
 from edgs_kernels.closing import placed_field
 from edgs_kernels.hand_points import hand_points
-from edgs_kernels.refine import Clutter, refine_grasps
+from edgs_kernels.refine import Clutter, grasp_energy, refine_grasps
 from edgs_kernels.rotations import mat_to_rotvec, quat_to_mat, rotvec_to_mat
 from edgs_kernels.sampling import sample_wrist_poses
 from edgs_kernels.stomp import StompConfig
@@ -278,11 +278,14 @@ def _refine_fn(steps: int, num_edges: int, n_sweep: int):
     wrist = wrist_points()
 
     def run(field, cfield, actions, palm, mu, center, scale, torsion, margin, approach, rate):
-        active = jnp.ones((actions.shape[0], len(points.closing)), bool)
-        return refine_grasps(hand, points, placed_field(field), actions, active, palm, mu, center, scale, torsion,
-                             steps=steps, learning_rate=rate,
-                             clutter=Clutter(cfield, margin, approach, PREGRASP_MARGIN, wrist), body_points=coarse,
-                             num_edges=num_edges, n_sweep=n_sweep).actions
+        every = jnp.ones(len(points.closing), bool)
+        clutter = Clutter(cfield, margin, approach, PREGRASP_MARGIN, wrist)
+
+        def energy(action, palm_active):
+            return grasp_energy(hand, points, placed_field(field), action, every, palm_active, mu, center, scale,
+                                torsion, clutter, body_points=coarse, num_edges=num_edges, n_sweep=n_sweep)
+
+        return refine_grasps(energy, actions, palm, steps=steps, learning_rate=rate).actions
 
     return jax.jit(run)
 

@@ -93,8 +93,9 @@ def main(argv=None):
     ok = norms > 0
     cosine = np.sum(g_ad * g_fd, axis=1)[ok] / norms[ok]
 
-    refine = jax.jit(lambda a, act, p: K.refine_grasps(hand, points, scene, a, act, p, mu, c, scale, tors,
-                                                       steps=steps, learning_rate=0.5))
+    refine = jax.jit(lambda a, act, p: K.refine_grasps(
+        lambda x, ac, pa: K.grasp_energy(hand, points, scene, x, ac, pa, mu, c, scale, tors), a, act, p,
+        steps=steps, learning_rate=0.5))
     rf_cold, rf_warm, refined = timed(refine, actions, every, palm, repeats=repeats)
     ra = refined.actions
     after = evaluate(ra[:, :6], jnp.zeros_like(ra[:, 6:]).at[:, 5].set(ra[:, 11]), f32(0.0), f32(0.0))

@@ -24,8 +24,9 @@ palm does:
   objects.
 
 The energy is their weighted sum (``RefineWeights``). ``refine_grasps`` runs
-Adam on the actions in the units of ``ACTION_SCALE`` (about one such step per
-iteration at learning rate 1), keeps h in [0, 1] and returns each candidate's
+Adam on the actions (of this energy or of any other function of the action)
+in the units of ``ACTION_SCALE`` (about one such step per iteration at
+learning rate 1), keeps h in [0, 1] and returns each candidate's
 lowest-energy iterate. The contacts it ends on are a proposal: the caller
 re-scores the refined pose with the exact kernel (``candidates``), which closes
 the fingers again, so a refined candidate is judged exactly like a sampled one.
@@ -175,48 +176,40 @@ def grasp_energy(
     return Energy(total, quality, gap, penetration, crowd)
 
 
-def refine_grasps(
-    hand: KinematicTree,
-    points: HandPoints,
-    scene: PlacedField,
-    actions: jax.Array,
-    active: jax.Array,
-    palm_active: jax.Array,
-    mu: jax.Array,
-    center: jax.Array,
-    torque_scale: jax.Array,
-    torsion: jax.Array,
-    steps: int = 30,
-    learning_rate=1.0,
-    clutter: Clutter | None = None,
-    weights: RefineWeights = RefineWeights(),
-    body_points: HandPoints | None = None,
-    num_edges: int = 8,
-    n_sweep: int = 5,
-) -> Refined:
-    """Adam descent of ``grasp_energy`` for actions (N, 12), active (N, C), palm_active (N,).
+def refine_grasps(energy_fn, actions: jax.Array, *per_candidate, steps: int = 30, learning_rate=1.0) -> Refined:
+    """Adam descent of an energy of the action for actions (N, 12), each candidate on its own.
 
-    steps: static number of gradient steps (>= 1); learning_rate in ``ACTION_SCALE`` units. The
-    other arguments are ``grasp_energy``'s, shared by the batch. A non-finite gradient entry is
-    treated as zero. Jit at the caller (``steps``, ``num_edges``, ``n_sweep`` static).
+    energy_fn(action (12,), *row) -> ``Energy`` (its total is descended) or a () scalar, row: the
+    candidate's slice of each array of ``per_candidate`` (leading axis N), e.g. ``grasp_energy`` with
+    the shared arguments bound and (active, palm_active) per candidate::
+
+        energy = lambda a, active, palm: grasp_energy(hand, points, scene, a, active, palm, mu, c, L, torsion)
+        refine_grasps(energy, actions, active, palm_active, steps=40, learning_rate=0.5)
+
+    steps: static number of gradient steps (>= 1); learning_rate in ``ACTION_SCALE`` units; h is kept
+    in [0, 1]. A non-finite gradient entry is treated as zero. Jit at the caller (``steps`` static).
     """
     actions = jnp.asarray(actions)
     if actions.ndim != 2 or actions.shape[1] != 12:
         raise ValueError(f"actions must be (N, 12) [position, rotation vector, h], got {actions.shape}")
     if int(steps) < 1:
         raise ValueError(f"refine_grasps needs steps >= 1, got {steps}")
+    for k, x in enumerate(per_candidate):
+        if jnp.ndim(x) == 0 or jnp.shape(x)[0] != actions.shape[0]:
+            raise ValueError(f"per-candidate argument {k} must have a leading axis of the {actions.shape[0]} "
+                             f"actions, got shape {jnp.shape(x)}")
     dtype = actions.dtype
     scale = jnp.asarray(ACTION_SCALE, dtype)
 
-    def energy(z, act, palm):
-        return grasp_energy(hand, points, scene, z * scale, act, palm, mu, center, torque_scale, torsion,
-                            clutter, weights, body_points, num_edges=num_edges, n_sweep=n_sweep)
+    def energy(z, *row):
+        e = energy_fn(z * scale, *row)
+        return e.total if isinstance(e, Energy) else e
 
     batch = jax.vmap(energy)
 
     def total(z):
-        e = batch(z, active, palm_active)
-        return jnp.sum(e.total), e.total
+        e = batch(z, *per_candidate)
+        return jnp.sum(e), e
 
     optimizer = optax.adam(learning_rate)
     h_hi = (1.0 / scale[6:])[None, :]

@@ -13,7 +13,7 @@ from edgs_kernels.closing import contacts_at, placed_field
 from edgs_kernels.clutter import clutter_clearance
 from edgs_kernels.hand_points import hand_points
 from edgs_kernels.quality import candidate_directions
-from edgs_kernels.refine import Clutter, grasp_energy, refine_grasps
+from edgs_kernels.refine import ACTION_SCALE, Clutter, grasp_energy, refine_grasps
 from edgs_kernels.sdf import SDFField
 from edgs_kernels.wrench import contact_wrenches
 
@@ -57,10 +57,15 @@ def _sampled(rng, n):
     return poses, h_pre
 
 
+def _energy(scene, clutter, margin):
+    """grasp_energy(action, palm_active) about the sphere, every finger drawn onto it, with the clutter term."""
+    return lambda a, palm: grasp_energy(
+        hand, points, scene, a, jnp.ones(5, bool), palm, jnp.float32(MU), jnp.asarray(CENTRE, jnp.float32),
+        jnp.float32(RADIUS), jnp.float32(TORSION), clutter=Clutter(clutter, margin, jnp.float32(0.08), 0.3))
+
+
 _refine32 = jax.jit(lambda scene, a, palm, clutter, margin: refine_grasps(
-    hand, points, scene, a, jnp.ones((a.shape[0], 5), bool), palm, jnp.float32(MU), jnp.asarray(CENTRE, jnp.float32),
-    jnp.float32(RADIUS), jnp.float32(TORSION), steps=STEPS, learning_rate=0.5,
-    clutter=Clutter(clutter, margin, jnp.float32(0.08), 0.3)))
+    _energy(scene, clutter, margin), a, palm, steps=STEPS, learning_rate=0.5))
 
 
 def test_energy_gradient_matches_finite_differences():
@@ -157,10 +162,37 @@ def test_a_batch_refines_each_candidate_on_its_own():
     assert not np.allclose(mixed[half:], whole[half:], atol=1e-3)
 
 
+BOWL_TOL = 0.5  # ACTION_SCALE units (half an Adam step at learning rate 1) from the bowl's minimum
+
+
+def test_any_energy_descends_to_its_minimum_with_h_kept_in_range():
+    """A user's energy (a quadratic bowl about per-candidate targets, in ACTION_SCALE units): Adam reaches
+    the targets, and a target with h outside [0, 1] ends on the bound; each candidate's best iterate is kept."""
+    rng = np.random.default_rng(4)
+    targets = rng.normal(0.0, 1.0, (6, 12)) * np.asarray(ACTION_SCALE) * 20
+    targets[:, 6:] = rng.uniform(0.1, 0.9, (6, 6))
+    targets[0, 6] = 1.3  # beyond the closed bound
+    scale = jnp.asarray(ACTION_SCALE)
+
+    def bowl(a, target):
+        return jnp.sum(((a - target) / scale) ** 2)
+
+    out = jax.jit(lambda a, t: refine_grasps(bowl, a, t, steps=400, learning_rate=1.0))(
+        jnp.zeros((6, 12)).at[:, 6:].set(0.5), jnp.asarray(targets))
+    expected = targets.copy()
+    expected[0, 6] = 1.0
+    assert np.max(np.abs(np.asarray(out.actions) - expected) / np.asarray(ACTION_SCALE)) < BOWL_TOL
+    history = np.asarray(out.history)
+    np.testing.assert_allclose(np.asarray(out.energy), history.min(axis=0))
+    assert history.shape == (401, 6) and np.all(np.asarray(out.energy) < np.asarray(out.start_energy))
+
+
 def test_bad_inputs_name_the_problem():
     scene = placed_field(_sphere_field(CENTRE, RADIUS, np.float32))
-    args = (jnp.ones((2, 5), bool), jnp.zeros(2, bool), 0.5, jnp.zeros(3), 0.05, 0.02)
+    energy = _energy(scene, _sphere_field(np.array([5.0, 5.0, 5.0]), 0.01, np.float32), 0.005)
     with pytest.raises(ValueError, match=r"actions must be \(N, 12\)"):
-        refine_grasps(hand, points, scene, jnp.zeros((2, 11)), *args)
+        refine_grasps(energy, jnp.zeros((2, 11)), jnp.zeros(2, bool))
     with pytest.raises(ValueError, match="steps >= 1"):
-        refine_grasps(hand, points, scene, jnp.zeros((2, 12)), *args, steps=0)
+        refine_grasps(energy, jnp.zeros((2, 12)), jnp.zeros(2, bool), steps=0)
+    with pytest.raises(ValueError, match="per-candidate argument 0 must have a leading axis of the 2 actions"):
+        refine_grasps(energy, jnp.zeros((2, 12)), jnp.zeros(3, bool))
