@@ -304,6 +304,11 @@ def _concat(a, b):
     return jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
 
 
+def open_preshape(h: jax.Array) -> jax.Array:
+    """The open pre-shape a refined action (..., 6) is closed again from: bending DOFs 0, h's thumb rotation."""
+    return jnp.zeros_like(h).at[..., 5].set(h[..., 5])
+
+
 def approach_preshape(h: jax.Array) -> jax.Array:
     """The hand the execution approaches with, for h (..., 6): the bending DOFs ``sim.PREGRASP_MARGIN``
     more open (clipped at 0), the thumb rotation as in h."""
@@ -556,7 +561,7 @@ def plan_grasp(
                 target.field, cfield, batch.action[rows], batch.closing.palm_active[rows], *common,
                 jnp.asarray(config.torsion, f32), jnp.asarray(config.clutter_margin, f32), approach,
                 jnp.asarray(config.refine_rate, f32))
-            pre = jnp.zeros_like(refined[:, 6:]).at[:, 5].set(refined[:, 11])  # open, the thumb's rotation kept
+            pre = open_preshape(refined[:, 6:])
             max_penetration, torsion = limits[:2]
             no_slide = (jnp.zeros((), f32), jnp.zeros((), f32))  # travel, standoff
             again = evaluate(target.field, refined[:, :6], pre, *common, max_penetration, torsion, *no_slide)

@@ -28,6 +28,7 @@ import numpy as np
 
 from edgs_jax import enable_compilation_cache, objects, robots
 from edgs_jax import kernels as K
+from edgs_jax.planner import open_preshape
 from experiments._bench import emit, timed
 from edgs_kernels.refine import ACTION_SCALE
 from experiments.bench_contact import GRID_NODES, wrist_poses
@@ -98,7 +99,7 @@ def main(argv=None):
         steps=steps, learning_rate=0.5))
     rf_cold, rf_warm, refined = timed(refine, actions, every, palm, repeats=repeats)
     ra = refined.actions
-    after = evaluate(ra[:, :6], jnp.zeros_like(ra[:, 6:]).at[:, 5].set(ra[:, 11]), f32(0.0), f32(0.0))
+    after = evaluate(ra[:, :6], open_preshape(ra[:, 6:]), f32(0.0), f32(0.0))
     fc0, fc1 = np.asarray(before.force_closure), np.asarray(after.force_closure)
 
     summary = dict(
