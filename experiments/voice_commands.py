@@ -25,14 +25,18 @@ position adjectives: "the left mug"); Wiener denoising below an estimated
 18 dB SNR; 16 instead of 4 Gaussians scored per frame (``topn``); the raw
 segment decoded beside the denoised one, the more confident reading kept
 (``raw_alternative``); where the two readings disagree, the text that scores best on both
-segments (``joint_readings``); the confidence gate (= ``DEFAULT_CONFIG``). Beside them, scene
+segments (``joint_readings``); the denoiser's noise power from the audio before the captured
+segment (``noise_from_lead``); where the kept reading is unsure or picks no single object, the
+object phrase and place decoded again and rescored on both segments (``phrase_rescoring``);
+the confidence gate (= ``DEFAULT_CONFIG``). Beside them, scene
 rescoring of the lattice's n-best where the best parse does not pick one object
 (``rescore_nbest``, an option: slow on noisy lattices). Beside them, British
 pronunciation variants on top of "+denoise" (tried; not in the default). For the
 default system a rejected command is also said once more (same voice, a
 different speed and noise draw): accuracy after one repeat.
 
-    python -m experiments.voice_commands [--commands 72] [--quick] [--seed 0] [--json PATH]
+    python -m experiments.voice_commands [--commands 72] [--quick] [--seed 0] [--conditions "white 10 dB"]
+        [--systems +gate] [--json PATH]
 """
 
 from __future__ import annotations
@@ -64,7 +68,7 @@ OUT_OF_GRAMMAR = ("what time is it in london", "turn off the lights in the kitch
                   "the weather will be sunny tomorrow", "i think we should go home now")
 _BASE = dict(lw=6.5, beam=1e-48, wbeam=7e-29, topn=4, comfort_noise_rms=0.0, dither=True, denoise_below_db=None,
              raw_alternative=False, rescore_nbest=0, joint_readings=False, british_variants=False,
-             position_adjectives=True, min_confidence=0.0)
+             position_adjectives=True, min_confidence=0.0, noise_from_lead=False, phrase_rescoring=False)
 _STEPS = [  # (system, what it adds), cumulative
     ("grammar", dict(bind=False)),
     ("+bound", dict(bind=True)),
@@ -75,6 +79,8 @@ _STEPS = [  # (system, what it adds), cumulative
     ("+topn", dict(topn=DEFAULT_CONFIG.topn)),
     ("+raw", dict(raw_alternative=DEFAULT_CONFIG.raw_alternative)),
     ("+joint", dict(joint_readings=DEFAULT_CONFIG.joint_readings)),
+    ("+lead", dict(noise_from_lead=DEFAULT_CONFIG.noise_from_lead)),
+    ("+phrase", dict(phrase_rescoring=DEFAULT_CONFIG.phrase_rescoring)),
     ("+gate", dict(min_confidence=DEFAULT_CONFIG.min_confidence)),
 ]
 SYSTEMS: dict = {"free": None}
@@ -233,10 +239,10 @@ def _capture_summary(errs: list[tuple[float, float]]) -> dict:
                 within_100ms=float(np.mean((e[ok] <= 0.1).all(axis=1))))
 
 
-def run(n_commands: int, seed: int, systems: list[str], quick: bool) -> dict:
+def run(n_commands: int, seed: int, systems: list[str], quick: bool, conditions=tuple(CONDITIONS)) -> dict:
     items = make_items(n_commands, seed)
     results: dict = {"systems": {}, "capture": {}, "per_voice": {}, "negatives": {}}
-    for cond, snr in CONDITIONS.items():
+    for cond, snr in ((c, CONDITIONS[c]) for c in conditions):
         pcms = [_noisy(it, snr, seed, k) for k, it in enumerate(items)]
         results["capture"][cond] = _capture_summary([_capture_error(p, it) for p, it in zip(pcms, items)])
         for system in systems:
@@ -260,7 +266,7 @@ def run(n_commands: int, seed: int, systems: list[str], quick: bool) -> dict:
 
 
 def print_tables(res: dict) -> None:
-    conds = list(CONDITIONS)
+    conds = [c for c in CONDITIONS if c in res["capture"]]
     print("\nCommand recognition (command acc = object + colour/position said; rejected = 'please repeat')")
     print(f"{'system':17s} {'condition':12s} {'WER':>6s} {'obj acc':>8s} {'cmd acc':>8s} {'goal':>6s} "
           f"{'reject':>7s} {'wrong':>6s} {'ms/utt':>7s}")
@@ -300,6 +306,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="6 commands, two systems (smoke test)")
     ap.add_argument("--systems", default=",".join(SYSTEMS), help=f"comma-separated subset of {list(SYSTEMS)}")
+    ap.add_argument("--conditions", default=",".join(CONDITIONS), help=f"comma-separated subset of {list(CONDITIONS)}")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     if not synth.espeak_available():
@@ -308,9 +315,12 @@ def main(argv=None) -> dict:
     unknown = set(systems) - set(SYSTEMS)
     if unknown:
         raise SystemExit(f"unknown systems {sorted(unknown)}; valid: {list(SYSTEMS)}")
+    conditions = args.conditions.split(",")
+    if set(conditions) - set(CONDITIONS):
+        raise SystemExit(f"unknown conditions {sorted(set(conditions) - set(CONDITIONS))}; valid: {list(CONDITIONS)}")
     n = 6 if args.quick else args.commands
     t0 = time.perf_counter()
-    res = run(n, args.seed, systems, args.quick)
+    res = run(n, args.seed, systems, args.quick, conditions)
     res.update(commands=n, seed=args.seed, voices=list(VOICES), goals=GOALS, wall_s=time.perf_counter() - t0)
     print_tables(res)
     if args.json:

@@ -509,6 +509,8 @@ def test_the_voice_experiments_default_system_is_the_default_config():
 
     assert vc._config(vc.SYSTEMS[vc.DEFAULT_SYSTEM]) == DEFAULT_CONFIG and vc.SYSTEMS[vc.DEFAULT_SYSTEM]["bind"]
     assert not vc._config(vc.SYSTEMS["+raw"]).joint_readings and vc._config(vc.SYSTEMS["+joint"]).joint_readings
+    assert not vc._config(vc.SYSTEMS["+joint"]).noise_from_lead and vc._config(vc.SYSTEMS["+lead"]).noise_from_lead
+    assert not vc._config(vc.SYSTEMS["+lead"]).phrase_rescoring and vc._config(vc.SYSTEMS["+phrase"]).phrase_rescoring
     assert DEFAULT_CONFIG.rescore_nbest == 0 and vc._config(vc.SYSTEMS["+gate+rescore"]).rescore_nbest > 0
 
 
@@ -558,3 +560,139 @@ def test_joint_readings_keep_the_text_that_scores_best_on_both_segments():
     assert asr._choose(Engine(), same, segs, joint, {}) is same[1]
     free = [reading("give me the red mug", 0.9), reading("give me a blue mug", 0.8, source="free")]
     assert asr._choose(Engine(), free, segs, joint, {})["text"] == "give me the red mug" and Engine.aligned == 4
+
+
+def test_a_command_splits_around_its_object_phrase(vocab):
+    from edgs_jax.voice.resolve import Split, split_object_phrase
+
+    assert split_object_phrase("could you please give me the red mug on the left thank you", vocab) == Split(
+        "could you please give me", "the", "red mug", "on the left thank you")
+    assert split_object_phrase("pick up the second mug from the right", vocab) == Split(
+        "pick up the second", None, "mug", "from the right")
+    assert split_object_phrase("can you hand me that round red cup please", vocab) == Split(
+        "can you hand me", "that", "round red cup", "please")
+    assert split_object_phrase("give me that", vocab) is None
+
+
+def test_the_rescoring_grammar_releases_the_object_phrase_and_the_place(vocab):
+    """Every object form names one object of the scene, a look-alike only with its colour; the
+    rescoring grammar keeps the request and the closing and accepts any form with any place (or
+    none) and any determiner (pocketsphinx's own FSG of it decides)."""
+    from pocketsphinx import Decoder
+
+    from edgs_jax.voice.grammar import object_forms, rescoring_jsgf
+    from edgs_jax.voice.resolve import underspecified
+
+    forms = object_forms(vocab)
+    assert "red mug" in forms and "blue cup" in forms and "mug" not in forms and "banana" in forms
+    assert all(not underspecified(resolve_command(f"give me the {f}", vocab), vocab) for f in forms)
+    fsg = Decoder(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL").parse_jsgf
+    g = fsg(rescoring_jsgf("could you hand me", "that", "on the left please", vocab))
+    assert g.accept("could you hand me the blue mug at the back please") and g.accept("could you hand me banana please")
+    assert not g.accept("hand me the blue mug please") and not g.accept("could you hand me the blue mug thanks")
+    assert not g.accept("could you hand me the mug please")  # no single object
+    ordinal = fsg(rescoring_jsgf("pick up the second", None, "from the right", vocab))
+    assert ordinal.accept("pick up the second red mug from the right")
+    assert not ordinal.accept("pick up the second pitcher")
+
+
+def test_phrase_rescoring_keeps_the_phrase_that_scores_best_on_every_segment(vocab, monkeypatch):
+    """Stubbed decodes: an unsure reading "give me the mug" (a look-alike without its colour) is
+    re-decoded with its phrase released on each segment; of the kept text and what each segment
+    found, the one with the best summed forced score (the all-senone scorer) wins, and the
+    confidence stays the reading's. A sure, specific reading, a rejected one and a free one are
+    left alone (no decode)."""
+    import dataclasses
+
+    from edgs_jax.voice import asr
+
+    segs = [("denoised", np.zeros(10, np.int16)), ("raw", np.ones(10, np.int16))]
+    found = {0: "give me the blue mug", 1: "give me the red mug"}
+    forced = {("give me the mug", 0): -900.0, ("give me the mug", 1): -900.0,
+              ("give me the blue mug", 0): -800.0, ("give me the blue mug", 1): -950.0,
+              ("give me the red mug", 0): -1000.0, ("give me the red mug", 1): -850.0}
+
+    class Stub:
+        calls: list = []
+
+        def __init__(self, config=None):
+            self.decoder = self
+
+        def add_jsgf_string(self, name, jsgf):
+            Stub.calls.append(("grammar", jsgf))
+
+        def add_words(self, words, extra):
+            pass
+
+        def decode(self, search, pcm):
+            Stub.calls.append(("decode", search))
+            return found[int(pcm[0])], -1.0, 10
+
+        def align(self, text, pcm):
+            Stub.calls.append(("align", text))
+            return forced[(text, int(pcm[0]))]
+
+    def reading(text, confidence=0.9, source="grammar"):
+        return dict(text=text, confidence=confidence, source=source, rescored_from=None,
+                    nbest=(asr.Hypothesis(text, -1.0, None),))
+
+    cfg = dataclasses.replace(DEFAULT_CONFIG, phrase_rescoring=True)
+    scorers = []
+    monkeypatch.setattr(asr, "_engine", lambda config: scorers.append(config) or Stub(config))
+    timings = {}
+    out = asr._rescore_phrase(Stub(), reading("give me the mug"), segs, vocab, cfg, timings)
+    assert out["text"] == "give me the blue mug" and out["rescored_from"] == "give me the mug"  # -1750 / -1800 / -1850
+    assert out["confidence"] == 0.9 and out["nbest"][0].text == "give me the blue mug" and "rescore" in timings
+    assert scorers == [cfg.scorer()] and ("compallsen", True) in cfg.scorer().decoder_options
+    assert sum(c[0] == "decode" for c in Stub.calls) == 2 and sum(c[0] == "align" for c in Stub.calls) == 6
+    forced[("give me the mug", 1)] = -700.0  # now the kept text scores best
+    assert asr._rescore_phrase(Stub(), reading("give me the mug"), segs, vocab, cfg, {})["text"] == "give me the mug"
+    Stub.calls.clear()
+    for r in (reading("give me the red mug", 0.995), reading("give me the mug", 0.3),
+              reading("give me the mug", 0.9, "free")):
+        assert asr._rescore_phrase(Stub(), r, segs, vocab, cfg, {}) is r
+    assert Stub.calls == []
+    unsure = asr._rescore_phrase(Stub(), reading("give me the red mug", 0.95), segs, vocab, cfg, {})
+    # -1750 against -1850: rescored
+    assert unsure["text"] == "give me the blue mug" and unsure["rescored_from"] == "give me the red mug"
+
+
+def test_phrase_rescoring_keeps_a_clear_command(vocab):
+    """On the demo clip ("give me the red mug"), rescoring forced on (every reading counts as unsure)
+    keeps the command: the scorer ranks what was said above the other phrases."""
+    import dataclasses
+
+    cfg = dataclasses.replace(DEFAULT_CONFIG, phrase_rescoring=True, phrase_rescoring_below=1.0)
+    rec = recognize(str(_demo_wav()), vocab, config=cfg)
+    assert rec.text == "give me the red mug" and rec.rescored_from is None and "rescore" in rec.timings
+
+
+def test_a_bad_rescoring_threshold_is_an_input_error():
+    with pytest.raises(InputError, match="phrase_rescoring_below"):
+        AsrConfig(phrase_rescoring_below=1.5)
+
+
+def test_the_denoisers_noise_power_comes_from_the_audio_before_the_segment(vocab, monkeypatch):
+    """White noise of variance s^2 has mean power s^2 sum(w^2) per bin (window w); a noisy clip's
+    denoiser gets the power of the audio before the captured segment, a Capture passed in (no
+    audio before it) or ``noise_from_lead`` off the percentile over all the audio."""
+    import dataclasses
+
+    from edgs_jax.voice import asr
+
+    noise = np.random.default_rng(0).normal(0.0, 300.0, SAMPLE_RATE_HZ).astype(np.int16)
+    power = enhance.noise_power(noise)
+    expected = 300.0**2 * np.sum(enhance._WINDOW**2)
+    assert power.shape == (enhance.FRAME // 2 + 1,) and abs(np.median(power[1:-1]) / expected - 1.0) < 0.1
+    with pytest.raises(InputError, match="noise_power"):
+        enhance.noise_power(noise[: enhance.FRAME - 1])
+    noisy = _noisy_demo()
+    cap = capture_pcm(noisy)
+    used, real = [], enhance.noise_power
+    monkeypatch.setattr(enhance, "noise_power", lambda pcm: used.append(pcm.size) or real(pcm))
+    cfg = dataclasses.replace(DEFAULT_CONFIG, min_confidence=0.0, phrase_rescoring=False)
+    recognize(noisy, vocab, config=cfg)
+    assert used == [round(cap.segment_start_s * SAMPLE_RATE_HZ)] and used[0] >= asr.MIN_NOISE_LEAD_S * SAMPLE_RATE_HZ
+    recognize(cap, vocab, config=cfg)
+    recognize(noisy, vocab, config=dataclasses.replace(cfg, noise_from_lead=False))
+    assert len(used) == 1

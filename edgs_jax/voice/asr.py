@@ -7,7 +7,7 @@ free (n-gram) recogniser. Pipeline of :func:`recognize`:
 1. capture: the adaptive energy detector cuts out the utterance
    (:mod:`edgs_jax.voice.capture`); silence raises ``NoSpeechError``;
 2. front end: Wiener noise suppression when the segment's estimated SNR is
-   low (noise power from all the audio), then faint comfort noise so that
+   low (noise power from the audio before the segment), then faint comfort noise so that
    digital silence never reaches the decoder (its features degenerate on
    exact zeros);
 3. grammar decode (FSG search, wide beams) with pronunciations for words the
@@ -26,6 +26,13 @@ free (n-gram) recogniser. Pipeline of :func:`recognize`:
    alternative that does, within ``rescore_margin`` per frame of the best
    parse's score and a whole sentence of the grammar, replaces it
    (``Recognition.rescored_from`` keeps the original);
+   phrase rescoring (``phrase_rescoring``): where the kept reading is unsure
+   or picks no single object, the command is decoded again on each segment
+   with its object phrase (and place) released, and of the kept text and
+   what each segment found, the one whose forced score summed over the
+   segments is best replaces it (a bounded number of short decodes; scores
+   of different sentences compared only on a decoder that computes every
+   senone, see :meth:`AsrConfig.scorer`);
 6. gate: below ``min_confidence`` -> ``RecognitionError`` ("please repeat").
    Free recognition (no vocabulary) reports the confidence but is never gated;
 7. fallback: if the grammar finds no complete parse, free recognition.
@@ -42,6 +49,7 @@ a grammar only whole sentences of it (the lattice also holds partial paths)
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 import math
@@ -56,8 +64,8 @@ from edgs_jax.errors import InputError, RecognitionError
 from edgs_jax.voice import enhance, lexicon
 from edgs_jax.voice.audio import SAMPLE_RATE_HZ, load_asr_audio
 from edgs_jax.voice.capture import Capture, CaptureParams, capture_pcm, frame_energies
-from edgs_jax.voice.grammar import build_jsgf, grammar_words
-from edgs_jax.voice.resolve import Command, resolve_command, underspecified
+from edgs_jax.voice.grammar import build_jsgf, grammar_words, rescoring_jsgf
+from edgs_jax.voice.resolve import Command, resolve_command, split_object_phrase, underspecified
 from edgs_jax.voice.vocabulary import Vocabulary
 
 _LOG_BASE = 1.0001  # pocketsphinx's default logbase: scores are log_1.0001 of likelihoods
@@ -65,6 +73,9 @@ _MAX_SEARCHES = 16  # grammar searches kept per decoder (least recently used dro
 # Lattice paths walked for the n-best at most: pocketsphinx's walk costs about 0.05-0.12 s a path on
 # a noisy utterance's lattice here (one 10 dB command walked 400 paths in 50 s for 8 whole commands).
 LATTICE_PATHS = 32
+# Shortest stretch before the captured segment that the denoiser takes its noise power from (s);
+# a shorter one (or none) -> a low percentile of every bin over all the audio instead.
+MIN_NOISE_LEAD_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -87,6 +98,11 @@ class AsrConfig:
     denoise_below_db: Wiener noise suppression of the segment when its estimated SNR (dB, speech-
         band energy of the segment over the noise floor) is below this; None never, inf always.
         Measured: it helps at 10 dB and hurts at 20 dB, so it is switched by the estimate.
+    noise_from_lead: the suppressor's noise power per bin is the mean over the audio before the
+        captured segment (noise alone by the detector's account; at least ``MIN_NOISE_LEAD_S``),
+        else (off, a ``Capture`` passed in, or a shorter lead) a low percentile of each bin over all
+        the audio, which speech biases upward (about 10-15% at 10 dB SNR on the experiment's clips).
+        Measured with ``phrase_rescoring`` at 10 dB over seeds 0-5: 90.3% against 90.0%.
     raw_alternative: where the segment was denoised, also decode it raw and keep the reading with
         the higher confidence (twice the decoding time on those segments). Measured at 10 dB SNR
         over 6 x 72 commands (seeds 0-5): command accuracy 88.2% against 86.1% with the denoised
@@ -96,6 +112,10 @@ class AsrConfig:
         segment's phone loop, summed) instead of the more confident reading (two short forced
         decodes more). Measured at 10 dB SNR: 90.0% against 89.4% over 6 x 72 commands (seeds
         0-5, 10 commands won and 7 lost), 86.1% against 83.8% on 3 x 72 held out (seeds 6-8).
+        Its forced scores come from the normal decoder, whose per-frame normaliser differs from
+        sentence to sentence (see ``phrase_rescoring``); taken from the all-senone scorer instead
+        they read the same over seeds 0-5 at 10 dB (90.0%, with ``phrase_rescoring``) and were
+        slower (1.08 against 0.92 s an utterance), so they stay.
     british_variants: add Southern British pronunciation variants of the grammar's words
         (measured on espeak-ng voices: no gain, slightly worse on held-out commands; off).
     position_adjectives: the grammar also allows "the left mug" (besides "the mug on the left").
@@ -113,6 +133,25 @@ class AsrConfig:
         commands: 89.4% against 88.2% without (88.9% taking partial paths too), clean 95.6 / 95.4%;
         with ``joint_readings`` 90.0%. Off by default (0): pocketsphinx's lattice walk took over
         10 s on 19 of those 432 noisy commands (up to 72 s, also with ``LATTICE_PATHS``); 8 turns it on.
+    phrase_rescoring: where an accepted grammar reading has a confidence under
+        ``phrase_rescoring_below`` or picks no single object of the scene, decode the command
+        again on each segment with its request and closing kept and its object phrase (any
+        phrase that names one scene object, with its colour) and place released, then force the
+        kept text and each segment's find on every segment with the all-senone scorer and keep
+        the best summed score (with two segments at most 2 + 6 short decodes, 0.5 s on average
+        where it ran at 10 dB, 1.7 s at most; the confidence and so the gate stay the
+        reading's). Why a second decoder: pocketsphinx normalises each frame's scores by the
+        best senone it computed, and a one-sentence grammar computes few, so forced scores of
+        different sentences on the normal decoder are not on one scale (on a 10 dB clip "i would
+        like that carrot" scored -3951 and "... that red mug" -3907 forced alone, -4065 and
+        -4393 each with an optional determiner; with every senone computed -9176 / -8955 and
+        -9216 / -9071). Measured at 10 dB SNR, seeds 0-5 (chosen there): 90.0% alone against
+        89.4%; with ``noise_from_lead`` 90.3% (clean 95.1% against 95.4%, 20 dB 97.5%). Held out
+        (seeds 6-8 / fresh 9-11, both with ``noise_from_lead``): 86.6% / 85.6% against 84.3% /
+        86.1%; clean 95.4 / 98.1% against 94.9 / 98.1%, 20 dB 94.4 / 97.2% against 94.9 / 97.2%;
+        no negative control accepted. Where a look-alike is asked for without its colour (seed
+        0, 71 requests), 1 more of them at clean and at 10 dB is resolved to one object instead
+        of asking.
     decoder_options: further pocketsphinx options as (name, value) pairs.
     """
 
@@ -123,6 +162,7 @@ class AsrConfig:
     comfort_noise_rms: float = 10.0
     dither: bool = False
     denoise_below_db: float | None = 18.0
+    noise_from_lead: bool = True
     raw_alternative: bool = True
     joint_readings: bool = True
     british_variants: bool = False
@@ -133,7 +173,19 @@ class AsrConfig:
     free_fallback: bool = True
     rescore_nbest: int = 0
     rescore_margin: float = 5.0
+    phrase_rescoring: bool = True
+    phrase_rescoring_below: float = 0.99
     decoder_options: tuple = ()
+
+    def __post_init__(self):
+        if not 0.0 <= self.phrase_rescoring_below <= 1.0:
+            raise InputError(f"phrase_rescoring_below is a confidence in [0, 1], got {self.phrase_rescoring_below}")
+
+    def scorer(self) -> "AsrConfig":
+        """The config of the decoder that scores forced sentences for the phrase rescoring: all
+        senones computed every frame (pocketsphinx ``compallsen``), so that the scores of different
+        sentences share one per-frame normaliser (the best senone) and can be compared."""
+        return dataclasses.replace(self, decoder_options=(*self.decoder_options, ("compallsen", True)))
 
     def decoder_kwargs(self) -> dict:
         kwargs = dict(samprate=SAMPLE_RATE_HZ, lm=None, loglevel="FATAL", dither=self.dither, bestpath=False,
@@ -167,7 +219,7 @@ class Recognition:
     replaced by ``text`` (None if it was kept). snr_db: the segment's estimated SNR (decides the
     denoising). front_end: the audio the kept reading was decoded from, "raw" or "denoised".
     timings: seconds per stage ("capture", "frontend", "decode", "nbest", "phone_loop", "joint",
-    "total").
+    "rescore", "total").
     """
 
     text: str
@@ -346,7 +398,9 @@ def recognize(
     pcm = _as_pcm(audio)
     cap = audio if isinstance(audio, Capture) else capture_pcm(pcm, capture_params) if capture else None
     timings = {"capture": time.perf_counter() - t0}
-    segs, snr_db = _front_end(pcm, cap, config)
+    # the audio before the segment that was captured here: noise alone (a Capture passed in brings none)
+    lead = pcm[: round(cap.segment_start_s * SAMPLE_RATE_HZ)] if cap is not None and cap is not audio else pcm[:0]
+    segs, snr_db = _front_end(pcm, cap, config, lead)
     timings["frontend"] = time.perf_counter() - t0 - timings["capture"]
     engine = _engine(config)
     if vocabulary is None:
@@ -356,6 +410,8 @@ def recognize(
         search = engine.search(vocabulary.key(), build_jsgf(vocabulary, config.position_adjectives))
     readings = [_read(engine, search, front, seg, vocabulary, config, nbest, timings) for front, seg in segs]
     best = _choose(engine, readings, segs, config, timings)
+    if vocabulary is not None and config.phrase_rescoring:
+        best = _rescore_phrase(engine, best, segs, vocabulary, config, timings)
     command = resolve_command(best["text"], vocabulary) if vocabulary is not None else None
     return _finish(config, best, command, cap, snr_db, timings, t0, gate=vocabulary is not None)
 
@@ -413,19 +469,59 @@ def _choose(engine: _Engine, readings: list[dict], segs, config: AsrConfig, timi
     return best if joint[top] <= joint[best["text"]] else next(r for r in readings if r["text"] == top)
 
 
+def _rescore_phrase(engine: _Engine, best: dict, segs, vocabulary: Vocabulary, config: AsrConfig,
+                    timings: dict) -> dict:
+    """The kept reading, or the same command with another object phrase (and place) where that
+    scores better on the segments together (``config.phrase_rescoring``). Only for an accepted
+    grammar reading that is unsure (confidence under ``phrase_rescoring_below``) or picks no single
+    object of the scene. Bounded: one decode per segment of the command with its object phrase
+    and place released (:func:`grammar.rescoring_jsgf`: request words and closing kept) gives each
+    segment's best phrase; then the kept text and those (at most 1 + segments texts) are forced on
+    every segment by the all-senone scorer (:meth:`AsrConfig.scorer`) and the best summed score
+    wins. The confidence stays the kept reading's, so the gate decides as it would have."""
+    text = best["text"]
+    if best["source"] != "grammar" or not text or best["confidence"] < config.min_confidence:
+        return best
+    unsure = best["confidence"] < config.phrase_rescoring_below
+    if not unsure and not underspecified(resolve_command(text, vocabulary), vocabulary):
+        return best
+    split = split_object_phrase(text, vocabulary)
+    if split is None:
+        return best
+    t0 = time.perf_counter()
+    engine.decoder.add_jsgf_string("rescore", rescoring_jsgf(split.before, split.determiner, split.after, vocabulary))
+    found = [engine.decode("rescore", seg)[0] for _, seg in segs]
+    candidates = list(dict.fromkeys([text, *(t for t in found if t)]))
+    top = text
+    if len(candidates) > 1:
+        scorer = _engine(config.scorer())
+        scorer.add_words(grammar_words(vocabulary), vocabulary.pronunciations)
+        total = {t: sum(scorer.align(t, seg) for _, seg in segs) for t in candidates}
+        top = max(candidates, key=lambda t: total[t])
+    _add(timings, "rescore", time.perf_counter() - t0)
+    if top == text or underspecified(resolve_command(top, vocabulary), vocabulary):
+        return best
+    hyp = Hypothesis(top, math.nan, resolve_command(top, vocabulary).object)
+    return {**best, "text": top, "rescored_from": text, "nbest": (hyp, *best["nbest"])}
+
+
 def _add(timings: dict, stage: str, seconds: float) -> None:
     timings[stage] = timings.get(stage, 0.0) + seconds
 
 
-def _front_end(pcm: np.ndarray, cap: Capture | None, config: AsrConfig) -> tuple[list[tuple[str, np.ndarray]], float]:
+def _front_end(pcm: np.ndarray, cap: Capture | None, config: AsrConfig,
+               lead: np.ndarray | None = None) -> tuple[list[tuple[str, np.ndarray]], float]:
     """The (front end, segment) pairs the decoder hears and the segment's SNR estimate: the
     denoised segment if its SNR is low (then also the raw one, if ``config.raw_alternative``),
-    else the raw one; each with comfort noise."""
+    else the raw one; each with comfort noise. ``lead``: int16 (m,) audio before the segment,
+    noise alone (see ``AsrConfig.noise_from_lead``)."""
     seg = cap.pcm if cap is not None else pcm
     snr_db = estimate_snr_db(pcm, seg, cap)
     segs = [("raw", seg)]
     if config.denoise_below_db is not None and snr_db < config.denoise_below_db:
-        denoised = ("denoised", enhance.denoise(seg, enhance.noise_psd(pcm)))
+        use_lead = config.noise_from_lead and lead is not None and lead.size >= MIN_NOISE_LEAD_S * SAMPLE_RATE_HZ
+        noise = enhance.noise_power(lead) if use_lead else enhance.noise_psd(pcm)
+        denoised = ("denoised", enhance.denoise(seg, noise))
         segs = [denoised] + (segs if config.raw_alternative else [])
     return [(front, _comfort(s, config.comfort_noise_rms)) for front, s in segs], snr_db
 

@@ -8,7 +8,7 @@ gamma = |X|^2 / N the a-posteriori SNR and N the noise power per bin. The
 gain is floored at ``gain_floor`` so that residual noise stays smooth
 (no "musical" tones). N is a low percentile of each bin's power over the
 audio given (speech is sparse in time and frequency, so most bins hold noise
-alone) or is passed in from a stretch known to be noise.
+alone) or the mean over a stretch known to be noise (:func:`noise_power`).
 """
 
 from __future__ import annotations
@@ -42,6 +42,17 @@ def noise_psd(pcm: np.ndarray, percentile: float = 20.0) -> np.ndarray:
     percentile over frames, scaled to the mean of an exponential (chi-square, 2 dof) variable."""
     power = np.abs(_stft(np.asarray(pcm, np.float64))) ** 2
     return np.percentile(power, percentile, axis=0) / -np.log1p(-percentile / 100.0)
+
+
+def noise_power(pcm: np.ndarray) -> np.ndarray:
+    """Mean power per bin (FRAME // 2 + 1,) over the whole frames of int16 ``pcm`` (n,), a stretch
+    known to hold noise alone (n >= FRAME)."""
+    x = np.asarray(pcm, np.float64)
+    if x.ndim != 1 or x.size < FRAME:
+        raise InputError(f"noise_power needs mono samples (n,) with n >= {FRAME}, got shape {x.shape}")
+    n = 1 + (x.size - FRAME) // HOP
+    idx = np.arange(FRAME)[None, :] + HOP * np.arange(n)[:, None]
+    return np.mean(np.abs(np.fft.rfft(x[idx] * _WINDOW, axis=1)) ** 2, axis=0)
 
 
 def denoise(

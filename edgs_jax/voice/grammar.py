@@ -69,6 +69,34 @@ def _modifier_slots(v: Vocabulary, name: str) -> list[tuple[str, list[str]]]:
             ("material", [m for m in mods if m in materials])]
 
 
+def object_forms(vocabulary: Vocabulary) -> list[str]:
+    """Every way the grammar's noun phrase can name exactly one object of the scene, colour
+    included where the scene binds one: each phrase only that object is called, after each of its
+    colours, and bare where the object has at most one colour (a bare name of a look-alike picks no
+    single object). Shape and material words are left out ("brown potato", not "round potato")."""
+    owners = vocabulary.object_phrases()
+    forms = []
+    for name in vocabulary.objects:
+        colours = [c for c in vocabulary.attributes.get(name, ()) if c in vocabulary.colors]
+        for phrase in (p for p, o in owners.items() if o == (name,)):
+            forms += ([phrase] if len(colours) <= 1 else []) + [f"{c} {phrase}" for c in colours]
+    return list(dict.fromkeys(forms))
+
+
+def rescoring_jsgf(before: str, determiner: str | None, after: str, vocabulary: Vocabulary) -> str:
+    """JSGF of a recognised command with its object phrase released: ``before`` (the request words)
+    kept, any determiner where it had one, any of :func:`object_forms`, and any place phrase of the
+    vocabulary (or none) where ``after`` is a place phrase or empty, followed by its closing words;
+    any other ``after`` ("from the left" after an ordinal) is kept as it is."""
+    places = sorted(set(_places(vocabulary.positions)))
+    closing = next((c for c in sorted(CLOSINGS, key=len, reverse=True) if after == c or after.endswith(" " + c)), "")
+    core = after[: len(after) - len(closing)].strip()
+    tail = f"[{_alts(places)}] {closing}" if (core == "" or core in places) and places else after
+    det = f"[{_alts(DETERMINERS)}] " if determiner else ""
+    body = f"{before} {det}({_alts(object_forms(vocabulary))}) {tail}"
+    return f"#JSGF V1.0;\ngrammar rescore;\npublic <s> = {' '.join(body.split())};\n"
+
+
 def build_jsgf(vocabulary: Vocabulary, position_adjectives: bool = False) -> str:
     """JSGF V1.0 text of the command grammar (top rule ``<command>``).
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from edgs_jax.voice.grammar import ASKS, VERBS, WANTS
+from edgs_jax.voice.grammar import ASKS, DETERMINERS, VERBS, WANTS
 from edgs_jax.voice.vocabulary import ORDINALS, Vocabulary, normalize
 
 _LEADS = sorted({*ASKS, *VERBS, *WANTS, "please"}, key=lambda p: -len(p.split()))
@@ -62,6 +62,44 @@ def _request_length(words: list[str]) -> int:
     return k
 
 
+def _head(words: list[str], vocabulary: Vocabulary) -> tuple[int, int, str] | None:
+    """(start, end, phrase) of the object phrase that names the object (see :func:`resolve_command`)."""
+    skip = _request_length(words)
+    matches = [(a + skip, b + skip, p) for a, b, p in _find_phrases(words[skip:], vocabulary.object_phrases())]
+    colorlike = set(vocabulary.colors)
+    nouns = [m for m in matches if m[2] not in colorlike] or matches
+    return nouns[0] if nouns else None
+
+
+@dataclass(frozen=True)
+class Split:
+    """A command cut around its object phrase: ``before`` the determiner (the request), the
+    ``determiner`` (None where the phrase has none, e.g. after an ordinal), the ``phrase`` with the
+    attribute words just before its name ("black remote control"), and the words ``after`` it
+    (place, closing). Each part is a string of space-separated words ("" where empty)."""
+
+    before: str
+    determiner: str | None
+    phrase: str
+    after: str
+
+
+def split_object_phrase(text: str, vocabulary: Vocabulary) -> Split | None:
+    """Cuts ``text`` around the object phrase it names (:class:`Split`); None if it names none."""
+    words = normalize(text).split()
+    head = _head(words, vocabulary)
+    if head is None:
+        return None
+    a, b, _ = head
+    attributes = {*vocabulary.colors, *vocabulary.shapes, *vocabulary.materials}
+    first = _request_length(words)
+    while a > first and words[a - 1] in attributes:
+        a -= 1
+    det = words[a - 1] if a > first and words[a - 1] in DETERMINERS else None
+    before = words[: a - 1] if det else words[:a]
+    return Split(" ".join(before), det, " ".join(words[a:b]), " ".join(words[b:]))
+
+
 def resolve_command(text: str, vocabulary: Vocabulary) -> Command:
     """Parses ``text`` against ``vocabulary``. Object phrases match longest first ("mustard
     bottle" before "mustard") after the leading request ("can you give me"); the object is
@@ -70,11 +108,7 @@ def resolve_command(text: str, vocabulary: Vocabulary) -> Command:
     if no other object phrase is heard. Attribute words are those outside that phrase."""
     words = normalize(text).split()
     table = vocabulary.object_phrases()
-    skip = _request_length(words)
-    matches = [(a + skip, b + skip, p) for a, b, p in _find_phrases(words[skip:], table)]
-    colorlike = set(vocabulary.colors)
-    nouns = [m for m in matches if m[2] not in colorlike] or matches
-    head = nouns[0] if nouns else None
+    head = _head(words, vocabulary)
     used = set(range(head[0], head[1])) if head else set()
     rest = [w for k, w in enumerate(words) if k not in used]
 
