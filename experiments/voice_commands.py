@@ -79,8 +79,6 @@ _STEPS = [  # (system, what it adds), cumulative
     ("+topn", dict(topn=DEFAULT_CONFIG.topn)),
     ("+raw", dict(raw_alternative=DEFAULT_CONFIG.raw_alternative)),
     ("+joint", dict(joint_readings=DEFAULT_CONFIG.joint_readings)),
-    ("+lead", dict(noise_from_lead=DEFAULT_CONFIG.noise_from_lead)),
-    ("+phrase", dict(phrase_rescoring=DEFAULT_CONFIG.phrase_rescoring)),
     ("+gate", dict(min_confidence=DEFAULT_CONFIG.min_confidence)),
 ]
 SYSTEMS: dict = {"free": None}
@@ -88,6 +86,9 @@ for _name, _add in _STEPS:
     SYSTEMS[_name] = dict(list(SYSTEMS.values())[-1] or _BASE, **_add)
 SYSTEMS["+denoise+variants"] = dict(SYSTEMS["+denoise"], british_variants=True)  # tried, not kept
 SYSTEMS["+gate+rescore"] = dict(SYSTEMS["+gate"], rescore_nbest=8)  # an option: slow on noisy lattices
+# Options, off by default: the noise power from the audio before the segment, then phrase rescoring.
+SYSTEMS["+gate+lead"] = dict(SYSTEMS["+gate"], noise_from_lead=True)
+SYSTEMS["+gate+lead+phrase"] = dict(SYSTEMS["+gate+lead"], phrase_rescoring=True)
 DEFAULT_SYSTEM = "+gate"  # == DEFAULT_CONFIG with the scene-bound vocabulary
 
 

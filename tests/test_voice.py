@@ -509,8 +509,9 @@ def test_the_voice_experiments_default_system_is_the_default_config():
 
     assert vc._config(vc.SYSTEMS[vc.DEFAULT_SYSTEM]) == DEFAULT_CONFIG and vc.SYSTEMS[vc.DEFAULT_SYSTEM]["bind"]
     assert not vc._config(vc.SYSTEMS["+raw"]).joint_readings and vc._config(vc.SYSTEMS["+joint"]).joint_readings
-    assert not vc._config(vc.SYSTEMS["+joint"]).noise_from_lead and vc._config(vc.SYSTEMS["+lead"]).noise_from_lead
-    assert not vc._config(vc.SYSTEMS["+lead"]).phrase_rescoring and vc._config(vc.SYSTEMS["+phrase"]).phrase_rescoring
+    assert not DEFAULT_CONFIG.noise_from_lead and vc._config(vc.SYSTEMS["+gate+lead"]).noise_from_lead
+    assert not DEFAULT_CONFIG.phrase_rescoring and vc._config(vc.SYSTEMS["+gate+lead+phrase"]).phrase_rescoring
+    assert not vc._config(vc.SYSTEMS["+gate+lead"]).phrase_rescoring
     assert DEFAULT_CONFIG.rescore_nbest == 0 and vc._config(vc.SYSTEMS["+gate+rescore"]).rescore_nbest > 0
 
 
@@ -690,7 +691,7 @@ def test_the_denoisers_noise_power_comes_from_the_audio_before_the_segment(vocab
     cap = capture_pcm(noisy)
     used, real = [], enhance.noise_power
     monkeypatch.setattr(enhance, "noise_power", lambda pcm: used.append(pcm.size) or real(pcm))
-    cfg = dataclasses.replace(DEFAULT_CONFIG, min_confidence=0.0, phrase_rescoring=False)
+    cfg = dataclasses.replace(DEFAULT_CONFIG, min_confidence=0.0, phrase_rescoring=False, noise_from_lead=True)
     recognize(noisy, vocab, config=cfg)
     assert used == [round(cap.segment_start_s * SAMPLE_RATE_HZ)] and used[0] >= asr.MIN_NOISE_LEAD_S * SAMPLE_RATE_HZ
     recognize(cap, vocab, config=cfg)

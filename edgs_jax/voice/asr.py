@@ -26,7 +26,7 @@ free (n-gram) recogniser. Pipeline of :func:`recognize`:
    alternative that does, within ``rescore_margin`` per frame of the best
    parse's score and a whole sentence of the grammar, replaces it
    (``Recognition.rescored_from`` keeps the original);
-   phrase rescoring (``phrase_rescoring``): where the kept reading is unsure
+   phrase rescoring (``phrase_rescoring``, off by default): where the kept reading is unsure
    or picks no single object, the command is decoded again on each segment
    with its object phrase (and place) released, and of the kept text and
    what each segment found, the one whose forced score summed over the
@@ -102,7 +102,8 @@ class AsrConfig:
         captured segment (noise alone by the detector's account; at least ``MIN_NOISE_LEAD_S``),
         else (off, a ``Capture`` passed in, or a shorter lead) a low percentile of each bin over all
         the audio, which speech biases upward (about 10-15% at 10 dB SNR on the experiment's clips).
-        Measured with ``phrase_rescoring`` at 10 dB over seeds 0-5: 90.3% against 90.0%.
+        Measured with ``phrase_rescoring`` at 10 dB over seeds 0-5: 90.3% against 90.0%. Off by
+        default, with ``phrase_rescoring`` (below).
     raw_alternative: where the segment was denoised, also decode it raw and keep the reading with
         the higher confidence (twice the decoding time on those segments). Measured at 10 dB SNR
         over 6 x 72 commands (seeds 0-5): command accuracy 88.2% against 86.1% with the denoised
@@ -151,7 +152,9 @@ class AsrConfig:
         86.1%; clean 95.4 / 98.1% against 94.9 / 98.1%, 20 dB 94.4 / 97.2% against 94.9 / 97.2%;
         no negative control accepted. Where a look-alike is asked for without its colour (seed
         0, 71 requests), 1 more of them at clean and at 10 dB is resolved to one object instead
-        of asking.
+        of asking. Off by default: on held-out seeds the gain (+4 of 432 at 10 dB, 7 won and 3
+        lost) is within what another draw of seeds moves, and a request that must be answered
+        with a question should not gain a colour it did not say.
     decoder_options: further pocketsphinx options as (name, value) pairs.
     """
 
@@ -162,7 +165,7 @@ class AsrConfig:
     comfort_noise_rms: float = 10.0
     dither: bool = False
     denoise_below_db: float | None = 18.0
-    noise_from_lead: bool = True
+    noise_from_lead: bool = False
     raw_alternative: bool = True
     joint_readings: bool = True
     british_variants: bool = False
@@ -173,7 +176,7 @@ class AsrConfig:
     free_fallback: bool = True
     rescore_nbest: int = 0
     rescore_margin: float = 5.0
-    phrase_rescoring: bool = True
+    phrase_rescoring: bool = False
     phrase_rescoring_below: float = 0.99
     decoder_options: tuple = ()
 
