@@ -395,22 +395,23 @@ def approach_until_contact(
     travel = jnp.asarray(travel, dtype)
     frame = _frames(scene, wrist_pos, jnp.asarray(wrist_rot))
     leading = np.asarray(points.approach) if points.approach else np.arange(len(points.body))
-    p_hand = points_at(hand, points, h_pre.astype(dtype))
-    p_field = p_hand[leading] @ frame.R_field.T + frame.t_field[None, :]
+    p_field = points_at(hand, points, h_pre.astype(dtype), leading) @ frame.R_field.T + frame.t_field[None, :]
     radius = points.radius[leading].astype(dtype)
     axis = frame.R_field[:, 0]  # hand +x in the field frame
     grid_step = 2.0 * travel / (APPROACH_GRID - 1)
-    table_c = _table_clearance(p_hand, points.radius.astype(dtype), frame)  # (P,) at offset 0
-    table_depth = jnp.asarray(table_depth, dtype)
-    drop = frame.R_world[2, 0]  # world z change per m along hand +x
 
     def object_clearance(a):
         return jnp.min(sdf(scene.field, p_field + a * axis[None, :]) - radius)
 
+    if table:  # every point's height at offset 0, and its change per m along hand +x
+        low = jnp.min(_table_clearance(points_at(hand, points, h_pre.astype(dtype)), points.radius.astype(dtype),
+                                       frame)) + jnp.asarray(table_depth, dtype)
+        drop = frame.R_world[2, 0]
+
     def clearance(a):
         if not table:
             return object_clearance(a)
-        return jnp.minimum(object_clearance(a), jnp.min(table_c) + a * drop + table_depth)
+        return jnp.minimum(object_clearance(a), low + a * drop)
 
     def body(i, state):
         lo, hi, found, c_lo = state  # lo: clear offset (clearance c_lo); hi: touching offset once found
@@ -441,9 +442,8 @@ def raise_above_table(hand: KinematicTree, points: HandPoints, wrist_pos: jax.Ar
     wrist_pos, h_pre = jnp.asarray(wrist_pos), jnp.asarray(h_pre)
     dtype = wrist_pos.dtype
     R = rotvec_to_mat(wrist_rot) if jnp.shape(wrist_rot) == (3,) else jnp.asarray(wrist_rot, dtype)
-    frame = _Frame(R, wrist_pos, R, wrist_pos)
-    low = jnp.min(_table_clearance(points_at(hand, points, h_pre.astype(dtype)), points.radius.astype(dtype), frame))
-    at_start = low - jnp.asarray(travel, dtype) * R[2, 0]
+    heights = points_at(hand, points, h_pre.astype(dtype)) @ R[2] + wrist_pos[2] - points.radius.astype(dtype)
+    at_start = jnp.min(heights) - jnp.asarray(travel, dtype) * R[2, 0]
     return wrist_pos.at[2].add(jnp.maximum(jnp.asarray(clearance, dtype) - at_start, 0.0))
 
 
