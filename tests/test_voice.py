@@ -623,7 +623,7 @@ def test_phrase_rescoring_keeps_the_phrase_that_scores_best_on_every_segment(voc
             Stub.calls.append(("grammar", jsgf))
 
         def add_words(self, words, extra):
-            pass
+            Stub.calls.append(("words", words))
 
         def decode(self, search, pcm):
             Stub.calls.append(("decode", search))
