@@ -253,7 +253,7 @@ class GraspPlan:
 
 @functools.lru_cache(maxsize=8)
 def _candidates_fn(num_edges: int, min_active: int, steps: int, refine: int, table_stop: bool,
-                   table_guard: bool = False):
+                   table_guard: bool):
     """jit(field, poses (N, 6), h_pre (N, 6), mu, center, L, max_penetration, torsion, travel) -> Candidate batch."""
     hand = robots.inspire_hand()
     points = hand_points(hand)
@@ -278,11 +278,11 @@ def _refine_fn(steps: int, num_edges: int, n_sweep: int):
     wrist = wrist_points()
 
     def run(field, cfield, actions, palm, mu, center, scale, torsion, margin, approach, rate):
-        every = jnp.ones(len(points.closing), bool)
+        scene, every = placed_field(field), jnp.ones(len(points.closing), bool)
         clutter = Clutter(cfield, margin, approach, PREGRASP_MARGIN, wrist)
 
         def energy(action, palm_active):
-            return grasp_energy(hand, points, placed_field(field), action, every, palm_active, mu, center, scale,
+            return grasp_energy(hand, points, scene, action, every, palm_active, mu, center, scale,
                                 torsion, clutter, body_points=coarse, num_edges=num_edges, n_sweep=n_sweep)
 
         return refine_grasps(energy, actions, palm, steps=steps, learning_rate=rate).actions

@@ -492,7 +492,7 @@ def test_refinement_appends_candidates_the_kernel_scores_again(mug_view):
     # The refined rows are ordinary candidates: their poses closed again by the planner's kernel, no approach slide.
     f32 = jnp.float32
     evaluate = P._candidates_fn(CONFIG.num_edges, CONFIG.min_active, CONFIG.closing_steps, CONFIG.closing_refine,
-                                CONFIG.table_stop)
+                                CONFIG.table_stop, CONFIG.table_guard)
     pre = np.zeros((r, 6))
     pre[:, 5] = plan.candidates[n:, 11]
     again = evaluate(plan.target.field, jnp.asarray(plan.candidates[n:, :6], f32), jnp.asarray(pre, f32),

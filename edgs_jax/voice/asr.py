@@ -502,9 +502,12 @@ def _rescore_phrase(engine: _Engine, best: dict, segs, vocabulary: Vocabulary, c
         total = {t: sum(scorer.align(t, seg) for _, seg in segs) for t in candidates}
         top = max(candidates, key=lambda t: total[t])
     _add(timings, "rescore", time.perf_counter() - t0)
-    if top == text or underspecified(resolve_command(top, vocabulary), vocabulary):
+    if top == text:
         return best
-    hyp = Hypothesis(top, math.nan, resolve_command(top, vocabulary).object)
+    command = resolve_command(top, vocabulary)
+    if underspecified(command, vocabulary):
+        return best
+    hyp = Hypothesis(top, math.nan, command.object)
     return {**best, "text": top, "rescored_from": text, "nbest": (hyp, *best["nbest"])}
 
 
