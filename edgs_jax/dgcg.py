@@ -25,9 +25,11 @@ is parallel to V and falls back to the side, and an upright object wider
 than the open hand cannot be enclosed from the side: the top modes take
 part in the search for such objects (``wide_upright``: a jug, a
 paper-towel roll), where the fingers hook over the rim and the thumb closes
-on the outside, and for low ones (``low_target``: fruit, a roll of tape
+on the outside, for low ones (``low_target``: fruit, a roll of tape
 lying flat), which the palm and the lower fingers cannot reach from the
-side without meeting the table.
+side without meeting the table, and for crowded ones (``crowded``: a
+neighbour within ``CROWD_RADIUS``), whose sides the neighbours may leave
+no room for the hand.
 The planner evaluates the workspace/object intersection around every mode
 and keeps the best as D.
 """
@@ -39,7 +41,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 from scipy import ndimage
-from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from edgs_jax.errors import InputError
 from edgs_jax.features import ObjectFeatures
@@ -76,6 +78,16 @@ NUM_TOP_MODES = 2
 # above it, apples, oranges (7.1-7.2 cm), aubergines and onions (7.6-7.8 cm) lie within a few mm
 # of it, where depth noise can decide.
 LOW_TOP = 0.075
+# A crowded target (another object's point within CROWD_RADIUS m of the target's solid,
+# horizontally) is searched from straight above too: the side modes' hand, palm and thumb
+# reach past the target's sides, where the neighbours stand. Found on the object-by-object
+# experiment (seed 0, path check, refinement, table guard): a cleanser bottle 2.6 and 5.1 cm
+# from its neighbours had 0-1 force-closure candidates clear of them in 16 side modes (98-99% of
+# each mode's samples came within the clutter margin) and failed 4 attempts; a wooden block
+# 6.5 cm from one failed once. Run again with the top modes in the search (the two bottles' first
+# attempts, the block's), each lifted its object from above. A target with no neighbour within
+# the radius keeps its modes (single objects).
+CROWD_RADIUS = 0.10
 
 
 @dataclass(frozen=True, eq=False)
@@ -224,7 +236,8 @@ def _roll(R: np.ndarray) -> np.ndarray:
     return np.stack([R[:, 0], R[:, 2], -R[:, 1]], axis=1)
 
 
-def nominal_modes(features: ObjectFeatures, target: Target, base_position: np.ndarray, palm_x: float):
+def nominal_modes(features: ObjectFeatures, target: Target, base_position: np.ndarray, palm_x: float,
+                  crowd: bool = False):
     """Candidate nominal poses D: [(p (3,), R (3, 3), g (3,))] for the approaches in ``APPROACHES``.
 
     Each approach hint (straight down tilted away from the robot, 45 degrees
@@ -232,8 +245,9 @@ def nominal_modes(features: ObjectFeatures, target: Target, base_position: np.nd
     (knuckle row along V) and its roll by 90 degrees (knuckle row across V).
     The grasp point ``g = (palm_x + r, 0, GRASP_Z)`` in the hand frame meets
     the grasp centre, ``r`` the depth of the object's seen face in front of
-    it along the palm normal (capped by the hand's opening). For a wide upright or a
-    low target (:func:`top_search`) the last ``NUM_TOP_MODES`` are :func:`top_modes`.
+    it along the palm normal (capped by the hand's opening). For a wide upright, a
+    low or a crowded target (:func:`top_search`; ``crowd``: :func:`crowded`'s verdict) the last
+    ``NUM_TOP_MODES`` are :func:`top_modes`.
     """
     v = np.asarray(features.feature_axis, dtype=float)
     c = grasp_center(features, target)
@@ -249,7 +263,7 @@ def nominal_modes(features: ObjectFeatures, target: Target, base_position: np.nd
             near = (c - target.points) @ R[:, 0]
             g = np.array([palm_x + float(np.clip(near.max(), 0.0, MAX_HALF_WIDTH)), 0.0, GRASP_Z])
             modes.append((c - R @ g, R, g))
-    return modes + top_modes(target, side, palm_x) if top_search(features, target) else modes
+    return modes + top_modes(target, side, palm_x) if top_search(features, target, crowd) else modes
 
 
 def top_modes(target: Target, side: np.ndarray, palm_x: float):
@@ -269,10 +283,21 @@ def top_modes(target: Target, side: np.ndarray, palm_x: float):
     return [(c_top - R @ g, R, g) for R in (R0, _roll(R0))]
 
 
-def top_search(features: ObjectFeatures, target: Target) -> bool:
-    """Whether the top modes join the search: a wide upright target (:func:`wide_upright`) or a
-    low one (:func:`low_target`)."""
-    return wide_upright(features, target) or low_target(target)
+def top_search(features: ObjectFeatures, target: Target, crowd: bool = False) -> bool:
+    """Whether the top modes join the search: a wide upright target (:func:`wide_upright`), a
+    low one (:func:`low_target`) or a crowded one (``crowd``, :func:`crowded`'s verdict)."""
+    return crowd or wide_upright(features, target) or low_target(target)
+
+
+def crowded(target: Target, clutter: np.ndarray, radius: float = CROWD_RADIUS) -> bool:
+    """Whether another object stands within ``radius`` m of the target: a point of ``clutter``
+    ((m, 3) world, the other objects) that close to a point of the target's solid, measured
+    horizontally (a neighbour beside the target, whatever its height). radius 0: never."""
+    clutter = np.asarray(clutter, dtype=float)
+    if radius <= 0.0 or len(clutter) == 0:
+        return False
+    distance, _ = cKDTree(target.solid[:, :2]).query(clutter[:, :2], distance_upper_bound=radius)
+    return bool(np.any(distance < radius))
 
 
 def low_target(target: Target) -> bool:

@@ -15,8 +15,8 @@ The stages, as in the paper and ``design.md``; each is one call and timed:
 
 Shapes are static for a given ``PlannerConfig``: one compile serves every
 object and request (the field has a fixed node count, the obstacle cloud a
-fixed size), except that the nominal-pose search of a wide upright or a low
-target (``dgcg.top_search``) has two more modes: a second compile of that stage.
+fixed size), except that the nominal-pose search of a wide upright, a low or a
+crowded target (``dgcg.top_search``) has two more modes: a second compile of that stage.
 The persistent compilation cache keeps the compiled programs across
 processes.
 """
@@ -35,7 +35,7 @@ import numpy as np
 
 from edgs_jax import robots
 from edgs_jax.arm_model import wrist_points
-from edgs_jax.dgcg import Target, clutter_points, nominal_modes, prepare_target
+from edgs_jax.dgcg import CROWD_RADIUS, Target, clutter_points, crowded, nominal_modes, prepare_target
 from edgs_jax.dgr import (
     ARM_CHECKED,
     ARM_CLUTTER_MARGIN,
@@ -109,7 +109,9 @@ class PlannerConfig:
     ``verify_modes``). clutter_margin: m the hand and wrist keep from the
     other objects along that approach and when closed, table_margin: m the
     open hand keeps above the table on that approach (``kernels.clutter``);
-    clutter_sweep: samples of the approach it checks. lift: m the wrist must be able to rise
+    clutter_sweep: samples of the approach it checks. crowd_radius: m; a target with another
+    object's point this close (horizontally) is also searched from straight above
+    (``dgcg.crowded``; 0: only wide upright and low targets are). lift: m the wrist must be able to rise
     straight up from the grasp on the same IK branch (default ``sim.LIFT_HEIGHT``, the
     execution's and the lift check's; 0: not checked).
     top_k: candidates given to motion planning. motion_slack: A_best is the best-ranked
@@ -150,6 +152,7 @@ class PlannerConfig:
     clutter_margin: float = 0.005
     table_margin: float = 0.0
     clutter_sweep: int = 5
+    crowd_radius: float = CROWD_RADIUS
     nominal_tries: int = 3
     lift: float = LIFT_HEIGHT
     top_k: int = 3
@@ -172,6 +175,9 @@ class PlannerConfig:
             raise InputError(f"motion_slack must be >= 0 (0: the paper's argmin of the motion cost), got {self.motion_slack}")
         if not self.lift >= 0:
             raise InputError(f"lift must be >= 0 m (0: the lift is not checked), got {self.lift}")
+        if not self.crowd_radius >= 0:
+            raise InputError(f"crowd_radius must be >= 0 m (0: crowding never adds the top modes), "
+                             f"got {self.crowd_radius}")
 
 
 class _Mode(NamedTuple):
@@ -518,7 +524,8 @@ def plan_grasp(
     clearance = _clearance_fn(config.clutter_sweep)
     approach = jnp.asarray(config.pregrasp_distance, jnp.float32)
 
-    modes = nominal_modes(features, target, T_world_base[:3, 3], _palm_x())
+    modes = nominal_modes(features, target, T_world_base[:3, 3], _palm_x(),
+                          crowd=crowded(target, clutter, config.crowd_radius))
     evaluate = _candidates_fn(config.num_edges, config.min_active, config.closing_steps, config.closing_refine,
                               config.table_stop, config.table_guard)
     f32 = jnp.float32

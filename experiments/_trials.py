@@ -202,21 +202,25 @@ def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
     p.add_argument("--table-guard", action="store_true",
                    help="raise sampled poses clear of the table and stop their guarded approach at it "
                         "(PlannerConfig.table_guard)")
+    p.add_argument("--crowd-radius", type=float, default=PlannerConfig.crowd_radius,
+                   help="m: a target with a neighbour this close is also searched from straight above "
+                        f"(PlannerConfig.crowd_radius, default {PlannerConfig.crowd_radius}; 0: off)")
     return p
 
 
 def planner_config(args: argparse.Namespace) -> PlannerConfig:
     """The planner settings of an experiment's parsed options: 512 candidates for --quick, else the defaults;
-    --verify-modes, --require-verified, --refine-steps and --table-guard as given (``PlannerConfig`` refuses
-    verify_modes below 1)."""
+    --verify-modes, --require-verified, --refine-steps, --table-guard and --crowd-radius as given
+    (``PlannerConfig`` refuses verify_modes below 1, a negative crowd radius)."""
     return PlannerConfig(num_candidates=512 if args.quick else PlannerConfig.num_candidates,
                          verify_modes=args.verify_modes, require_verified=args.require_verified,
-                         refine_steps=args.refine_steps, table_guard=args.table_guard)
+                         refine_steps=args.refine_steps, table_guard=args.table_guard,
+                         crowd_radius=args.crowd_radius)
 
 
 def settings(args: argparse.Namespace) -> dict:
     """The options a results file records (seed, size and planner settings)."""
     return {"seed": args.seed, "quick": args.quick, "verify": args.verify, "verify_modes": args.verify_modes,
             "require_verified": args.require_verified, "refine_steps": args.refine_steps,
-            "table_guard": args.table_guard}
+            "table_guard": args.table_guard, "crowd_radius": args.crowd_radius}
 

@@ -65,11 +65,14 @@ def test_rere_grounds_the_request_on_the_target_and_flags_another_object(monkeyp
 def test_planner_settings_come_from_the_options():
     """The experiments' options reach the planner and the results file."""
     args = T.parser("doc", "quick").parse_args(
-        ["--quick", "--verify", "path", "--verify-modes", "4", "--refine-steps", "5", "--table-guard", "--seed", "2"])
+        ["--quick", "--verify", "path", "--verify-modes", "4", "--refine-steps", "5", "--table-guard", "--seed", "2",
+         "--crowd-radius", "0"])
     config = T.planner_config(args)
-    assert (config.num_candidates, config.verify_modes, config.refine_steps, config.table_guard) == (512, 4, 5, True)
+    assert (config.num_candidates, config.verify_modes, config.refine_steps, config.table_guard,
+            config.crowd_radius) == (512, 4, 5, True, 0.0)
     assert not config.require_verified
     assert T.settings(args) == {"seed": 2, "quick": True, "verify": "path", "verify_modes": 4,
-                                "require_verified": False, "refine_steps": 5, "table_guard": True}
+                                "require_verified": False, "refine_steps": 5, "table_guard": True,
+                                "crowd_radius": 0.0}
     default = T.planner_config(T.parser("doc", "quick").parse_args([]))
     assert default == PlannerConfig()
