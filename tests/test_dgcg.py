@@ -1,17 +1,20 @@
 """DGCG's nominal modes on MuJoCo-rendered scenes: which targets get the top modes (wide upright
-ones and low ones), and where those modes put the hand.
+ones, low ones and crowded ones), and where those modes put the hand.
 
 Reference: the objects' own meshes (their known widths and heights), independent of the
 depth image the planner sees.
 """
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 from edgs_jax import objects
 from edgs_jax.demo import upright
-from edgs_jax.dgcg import (APPROACHES, LOW_TOP, NUM_TOP_MODES, TOP_DEPTH, TOP_MIN_WIDTH, low_target, min_width,
-                           nominal_modes, prepare_target, top_modes, top_search, wide_upright)
+from edgs_jax.dgcg import (APPROACHES, CROWD_RADIUS, LOW_TOP, NUM_TOP_MODES, TOP_DEPTH, TOP_MIN_WIDTH, crowded,
+                           low_target, min_width, nominal_modes, prepare_target, top_modes, top_search, wide_upright)
+from edgs_jax.errors import NoGraspError
 from edgs_jax.features import extract_features
 from edgs_jax.planner import PlannerConfig, default_base_pose, plan_grasp
 from edgs_jax.scene import Scene, render_observation, settle_scene
@@ -112,3 +115,54 @@ def test_low_targets_are_searched_from_above_too(name, low):
     if low:
         for _, R, _ in modes[-NUM_TOP_MODES:]:  # the top modes come last: the palm faces down
             np.testing.assert_allclose(R[:, 0], [0.0, 0.0, -1.0], atol=1e-12)
+
+
+def _ring(center_xy, radius, height, spacing=0.004):
+    """(m, 3) points of a wall of neighbours: a vertical ring about the target, up to ``height`` m."""
+    a = np.linspace(0.0, 2 * np.pi, int(2 * np.pi * radius / spacing), endpoint=False)
+    z = np.arange(0.01, height, spacing)
+    x, y = center_xy[0] + radius * np.cos(a), center_xy[1] + radius * np.sin(a)
+    return np.stack(np.broadcast_arrays(x[:, None], y[:, None], z[None]), axis=-1).reshape(-1, 3)
+
+
+def test_crowded_matches_the_least_horizontal_distance():
+    """crowded() against the brute-force least horizontal distance between the clouds."""
+    _, _, target, _ = _view("pringles_can")
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        cloud = target.center + rng.uniform(-0.2, 0.2, size=(int(rng.integers(1, 60)), 3)) * [1.0, 1.0, 0.5]
+        gaps = np.linalg.norm(cloud[:, None, :2] - target.solid[None, :, :2], axis=-1).min()
+        radius = float(rng.uniform(0.01, 0.15))
+        assert crowded(target, cloud, radius) == (gaps < radius)
+    near = target.solid[:1] + [0.0, 0.0, 0.3]  # straight above a point of the target: no gap horizontally
+    assert crowded(target, near) and not crowded(target, near, 0.0)  # radius 0: never
+    assert not crowded(target, np.zeros((0, 3)))
+
+
+def test_crowded_targets_are_searched_from_above_too():
+    obj, _, target, features = _view("pringles_can")  # narrow upright: side modes only on its own
+    assert not top_search(features, target)
+    wall = _ring(target.center[:2], 0.5 * obj.mesh.extents[0] + 0.5 * CROWD_RADIUS, 0.15)
+    far = _ring(target.center[:2], 0.5 * obj.mesh.extents[0] + 2.0 * CROWD_RADIUS, 0.15)
+    assert crowded(target, wall) and not crowded(target, far)
+    modes = nominal_modes(features, target, default_base_pose()[:3, 3], 0.01, crowd=True)
+    assert len(modes) == 2 * len(APPROACHES) + NUM_TOP_MODES
+    for _, R, _ in modes[-NUM_TOP_MODES:]:
+        np.testing.assert_allclose(R[:, 0], [0.0, 0.0, -1.0], atol=1e-12)
+
+
+def test_a_can_ringed_by_neighbours_is_grasped_from_above():
+    """Neighbours 3 cm from a can, up to 15 cm high, leave its sides no room for the hand: with the
+    crowding rule the plan comes from above and keeps clear of them; without it (radius 0) the side
+    modes find no force closure clear of them."""
+    obj, obs, _, _ = _view("pringles_can")
+    wall = _ring((0.05, 0.0), 0.5 * obj.mesh.extents[0] + 0.03, 0.15)
+    mask = obs.segmentation == 1
+    plan = plan_grasp(obs.depth, obs.K, obs.T_world_camera, mask, mu=obj.mu, clutter=wall, config=CONFIG)
+    chosen = plan.top3_index[plan.best]
+    assert plan.force_closure[chosen] and plan.clearance[chosen] >= CONFIG.clutter_margin
+    assert np.asarray(rotvec_to_mat(plan.nominal[3:6]))[2, 0] < STRAIGHT_DOWN  # D is a top mode
+    assert np.asarray(rotvec_to_mat(plan.action[3:6]))[2, 0] < FROM_ABOVE
+    with pytest.raises(NoGraspError):
+        plan_grasp(obs.depth, obs.K, obs.T_world_camera, mask, mu=obj.mu, clutter=wall,
+                   config=dataclasses.replace(CONFIG, crowd_radius=0.0))
