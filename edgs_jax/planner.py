@@ -98,7 +98,8 @@ class PlannerConfig:
     ``max_penetration`` into the table (inactive there: ``kernels.close_hand``) instead of curling
     through it, so a low target's grasp is not rejected for a finger that misses it. table_guard: each
     sampled pose is first raised clear of the table and its guarded approach stops at the table as well
-    as at the object (``kernels.evaluate_candidate``). field_nodes: the target field's nodes per axis.
+    as at the object (``kernels.evaluate_candidate``; default on: measured on the three experiments,
+    seed 0, it won 5 of 88 single-object attempts and lost none with the plain planner). field_nodes: the target field's nodes per axis.
     approach_travel: m of the guarded approach either side of each sampled
     pose (the hand slides along its palm normal until it first touches);
     approach_standoff: m it then stops short of that touch.
@@ -144,7 +145,7 @@ class PlannerConfig:
     closing_steps: int = 24
     closing_refine: int = 5
     table_stop: bool = True
-    table_guard: bool = False
+    table_guard: bool = True
     field_nodes: int = 40
     pregrasp_distance: float = 0.08
     approach_travel: float = 0.03

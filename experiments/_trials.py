@@ -199,9 +199,9 @@ def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
     p.add_argument("--refine-steps", type=int, default=PlannerConfig.refine_steps,
                    help="gradient refinement steps on each mode's near-miss candidates (PlannerConfig.refine_steps; "
                         f"default {PlannerConfig.refine_steps}: off)")
-    p.add_argument("--table-guard", action="store_true",
+    p.add_argument("--table-guard", action=argparse.BooleanOptionalAction, default=PlannerConfig.table_guard,
                    help="raise sampled poses clear of the table and stop their guarded approach at it "
-                        "(PlannerConfig.table_guard)")
+                        f"(PlannerConfig.table_guard, default {'on' if PlannerConfig.table_guard else 'off'})")
     p.add_argument("--crowd-radius", type=float, default=PlannerConfig.crowd_radius,
                    help="m: a target with a neighbour this close is also searched from straight above "
                         f"(PlannerConfig.crowd_radius, default {PlannerConfig.crowd_radius}; 0: off)")

@@ -76,3 +76,4 @@ def test_planner_settings_come_from_the_options():
                                 "crowd_radius": 0.0}
     default = T.planner_config(T.parser("doc", "quick").parse_args([]))
     assert default == PlannerConfig()
+    assert not T.planner_config(T.parser("doc", "quick").parse_args(["--no-table-guard"])).table_guard
