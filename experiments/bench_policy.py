@@ -19,6 +19,7 @@ Goal: a warm request, voice aside, under 1 s on this CPU.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import time
@@ -67,11 +68,10 @@ def request_times(obs, mu, config, repeats: int) -> dict:
     }
 
 
-def candidate_throughput(obs, mu, sizes, seed: int) -> list[dict]:
-    """Candidates/s around the D that ``plan_grasp`` picks for this target."""
-    config = planner.PlannerConfig()
+def candidate_throughput(obs, mu, sizes, seed: int, config: planner.PlannerConfig) -> list[dict]:
+    """Candidates/s around the D that ``plan_grasp`` picks for this target (``config``'s kernel settings)."""
     plan = planner.plan_grasp(obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1, mu=mu,
-                              config=planner.PlannerConfig(num_candidates=256))
+                              config=dataclasses.replace(config, num_candidates=256))
     target = plan.target
     p, R, g = plan.nominal[:3], np.asarray(rotvec_to_mat(jnp.asarray(plan.nominal[3:]))), plan.pivot
     f32 = jnp.float32
@@ -126,13 +126,15 @@ def main(argv=None) -> dict:
     parser.add_argument("--json", help="write the results to this file")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--object", default="mug")
+    parser.add_argument("--table-guard", action=argparse.BooleanOptionalAction, default=planner.PlannerConfig.table_guard,
+                        help="PlannerConfig.table_guard (default on; --no-table-guard to time the planner without it)")
     args = parser.parse_args(argv)
     enable_compilation_cache()
     obj, obs = _scene(args.object)
-    config = planner.PlannerConfig(num_candidates=256 if args.quick else 1024)
+    config = planner.PlannerConfig(num_candidates=256 if args.quick else 1024, table_guard=args.table_guard)
     request = request_times(obs, obj.mu, config, repeats=1 if args.quick else 5)
     sizes = [CHUNK] if args.quick else [1024, 4096, 16384, 65536]
-    throughput = candidate_throughput(obs, obj.mu, sizes, args.seed)
+    throughput = candidate_throughput(obs, obj.mu, sizes, args.seed, config)
     ik = ik_throughput(args.seed)
 
     print(f"\nplan_grasp on '{args.object}', N = {config.num_candidates} candidates (seconds)")
@@ -151,6 +153,7 @@ def main(argv=None) -> dict:
           f"{CUROBO_MEDIAN_S * 1e3:.0f} ms on an RTX 6000 Ada)")
     result = {
         "benchmark": "policy", "object": args.object, "quick": args.quick, "seed": args.seed,
+        "table_guard": args.table_guard,
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "jax": jax.__version__,
                     "device": str(jax.devices()[0])},
         "request": request, "throughput": throughput, "ik": ik,
