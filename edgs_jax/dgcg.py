@@ -85,8 +85,10 @@ LOW_TOP = 0.075
 # from its neighbours had 0-1 force-closure candidates clear of them in 16 side modes (98-99% of
 # each mode's samples came within the clutter margin) and failed 4 attempts; a wooden block
 # 6.5 cm from one failed once. Run again with the top modes in the search (the two bottles' first
-# attempts, the block's), each lifted its object from above. A target with no neighbour within
-# the radius keeps its modes (single objects).
+# attempts, the block's), each lifted its object from above; the whole experiment then read 100%
+# (60 of 60; 90.5% before), the plain planner's 49.4% (37.6% before; in the application 8 of 40
+# actions changed, 2 won and 3 lost). A target with no neighbour within the radius keeps its
+# modes (single objects).
 CROWD_RADIUS = 0.10
 
 

@@ -98,8 +98,9 @@ class PlannerConfig:
     ``max_penetration`` into the table (inactive there: ``kernels.close_hand``) instead of curling
     through it, so a low target's grasp is not rejected for a finger that misses it. table_guard: each
     sampled pose is first raised clear of the table and its guarded approach stops at the table as well
-    as at the object (``kernels.evaluate_candidate``; default on: measured on the three experiments,
-    seed 0, it won 5 of 88 single-object attempts and lost none with the plain planner). field_nodes: the target field's nodes per axis.
+    as at the object (``kernels.evaluate_candidate``; on by default: the plain planner, seed 0, won 5
+    single-object attempts and lost none with it, application 6 won and 4 lost, object by object 49.4%
+    -> 51.2%). field_nodes: the target field's nodes per axis.
     approach_travel: m of the guarded approach either side of each sampled
     pose (the hand slides along its palm normal until it first touches);
     approach_standoff: m it then stops short of that touch.
