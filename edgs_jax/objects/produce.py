@@ -64,8 +64,11 @@ def _lemon():
           synonyms=("pear",), description="a sweet juicy fruit to eat",
           target_extents=(70.0, 70.0, 105.0), source="estimate: a 70 x 105 pear (with stem), 170 g")
 def _pear():
+    # A flat base 32 mm across (inside the belly, which meets the table at one point): standing on the
+    # belly alone, the pear's centre of mass lies above its centre of curvature and it toppled 7.7 cm
+    # within 1 s of a settled scene being rebuilt for the robot.
     return [pr.ellipsoid(35.0, (0.0, 0.0, 35.0)), pr.ellipsoid((23.0, 23.0, 28.0), (0.0, 0.0, 66.0)),
-            _stem(90.0, 105.0)]
+            _stem(90.0, 105.0), pr.cylinder(16.0, 0.0, 6.0, segments=16)]
 
 
 @register("peach", category="fruit", material="fruit_skin", mass=0.150, color_name="pink", shape="sphere",
