@@ -21,12 +21,16 @@ FRAME, HOP = 512, 256
 _WINDOW = np.sqrt(np.hanning(FRAME + 1)[:FRAME])  # periodic sqrt-Hann: overlap-add of squares is 1
 
 
+def _spectra(x: np.ndarray) -> np.ndarray:
+    """(n,) float -> (frames, FRAME // 2 + 1) complex spectra of its whole windowed frames (hop HOP)."""
+    n = 1 + (x.size - FRAME) // HOP
+    idx = np.arange(FRAME)[None, :] + HOP * np.arange(n)[:, None]
+    return np.fft.rfft(x[idx] * _WINDOW, axis=1)
+
+
 def _stft(x: np.ndarray) -> np.ndarray:
     """(n,) float -> (frames, FRAME // 2 + 1) complex, zero-padded to whole frames."""
-    pad = np.concatenate([np.zeros(HOP), x, np.zeros(FRAME + (-x.size) % HOP)])
-    n = 1 + (pad.size - FRAME) // HOP
-    idx = np.arange(FRAME)[None, :] + HOP * np.arange(n)[:, None]
-    return np.fft.rfft(pad[idx] * _WINDOW, axis=1)
+    return _spectra(np.concatenate([np.zeros(HOP), x, np.zeros(FRAME + (-x.size) % HOP)]))
 
 
 def _istft(spec: np.ndarray, n: int) -> np.ndarray:
@@ -50,9 +54,7 @@ def noise_power(pcm: np.ndarray) -> np.ndarray:
     x = np.asarray(pcm, np.float64)
     if x.ndim != 1 or x.size < FRAME:
         raise InputError(f"noise_power needs mono samples (n,) with n >= {FRAME}, got shape {x.shape}")
-    n = 1 + (x.size - FRAME) // HOP
-    idx = np.arange(FRAME)[None, :] + HOP * np.arange(n)[:, None]
-    return np.mean(np.abs(np.fft.rfft(x[idx] * _WINDOW, axis=1)) ** 2, axis=0)
+    return np.mean(np.abs(_spectra(x)) ** 2, axis=0)  # unpadded: zero frames would bias it down
 
 
 def denoise(
