@@ -55,6 +55,14 @@ VISUAL_GROUP = 2
 COLLISION_GROUP = 3
 DROP_HEIGHT = 0.002  # objects start this far above their resting height (m)
 TORSIONAL_FRICTION = 0.02
+# Settling (``BuiltScene.settle``): an object slower than REST_SPEED m/s and turning slower than
+# REST_SPIN rad/s is at rest (the slowest resting ones measured: a toy airplane 0.7 mm/s, a strawberry
+# 0.03 rad/s; the fastest still moving a tomato, 1.1 mm/s); past the requested duration the scene is
+# simulated on in windows of REST_WINDOW s while one still moves, MAX_SETTLE s in all at most.
+REST_SPEED = 1e-3
+REST_SPIN = 0.05
+REST_WINDOW = 0.1
+MAX_SETTLE = 3.0
 # Physics options taken over from an attached robot model (e.g. elliptic cones, impratio 10).
 _ROBOT_OPTIONS = ("cone", "impratio", "noslip_iterations", "iterations", "tolerance", "integrator")
 # Specular, shininess of the MuJoCo material per material class (looks only).
@@ -281,12 +289,35 @@ class BuiltScene:
             self.data.qvel[dof:dof + 6] = 0.0
         mujoco.mj_forward(self.model, self.data)
 
-    def settle(self, duration: float = 0.6) -> Scene:
-        """Simulates ``duration`` s under gravity and returns the scene with the objects' resting poses."""
+    def settle(self, duration: float = 0.6, max_duration: float = MAX_SETTLE) -> Scene:
+        """Simulates ``duration`` s under gravity, then on in steps of ``REST_WINDOW`` s while an object
+        still moves (:meth:`moving`), up to ``max_duration`` s in all; returns the scene with the
+        objects' resting poses. A scene at rest after ``duration`` is returned as it is then.
+
+        Measured on the application experiment's scenes (seeds 0-1): after 0.6 s, 58 of 80 held a
+        round or lying fruit or vegetable still rolling or rocking at 1-17 mm/s (plum, cucumber,
+        lemon, carrot, corn); the robot's scene, built from those poses with the velocities dropped,
+        saw them creep 3-9 mm within its first second, under the planning image.
+        """
+        if not (duration >= 0 and max_duration >= 0):
+            raise InputError(f"settle durations must be >= 0 s, got {duration} and {max_duration}")
+        self._simulate(duration)
+        elapsed = duration
+        while elapsed < max_duration - 1e-9 and self.moving():
+            window = min(REST_WINDOW, max_duration - elapsed)
+            self._simulate(window)
+            elapsed += window
+        return self.current_scene()
+
+    def moving(self) -> bool:
+        """Whether an object moves faster than ``REST_SPEED`` m/s or turns faster than ``REST_SPIN`` rad/s."""
+        speed, spin = self.object_speeds()
+        return bool(np.any(speed > REST_SPEED) or np.any(spin > REST_SPIN))
+
+    def _simulate(self, duration: float) -> None:
         for _ in range(int(round(duration / self.model.opt.timestep))):
             mujoco.mj_step(self.model, self.data)
         mujoco.mj_forward(self.model, self.data)
-        return self.current_scene()
 
     def current_scene(self) -> Scene:
         """The scene with every object placed where it is now."""
@@ -306,12 +337,16 @@ class BuiltScene:
 
         return get
 
+    def object_speeds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(n,) linear speed (m/s) and (n,) angular speed (rad/s) of every object body now."""
+        dofs = [self.model.jnt_dofadr[self.model.body_jntadr[b]] for b in self.object_body]
+        v = np.array([self.data.qvel[d:d + 6] for d in dofs]).reshape(-1, 6)
+        return np.linalg.norm(v[:, :3], axis=1), np.linalg.norm(v[:, 3:], axis=1)
+
     def max_object_speed(self) -> float:
-        """Largest linear speed (m/s) of any object body now."""
-        if not len(self.object_body):
-            return 0.0
-        v = np.array([self.data.qvel[self.model.jnt_dofadr[self.model.body_jntadr[b]]:][:3] for b in self.object_body])
-        return float(np.linalg.norm(v, axis=1).max())
+        """Largest linear speed (m/s) of any object body now (0 without objects)."""
+        speed, _ = self.object_speeds()
+        return float(speed.max()) if len(speed) else 0.0
 
 
 def build_scene(scene: Scene, catalog: Catalog | None = None) -> BuiltScene:
@@ -401,13 +436,15 @@ def place_objects(rng: np.random.Generator, items: Sequence[tuple[str, str | Non
     return tuple(placed)
 
 
-def settle_scene(scene: Scene, duration: float = 0.6, catalog: Catalog | None = None) -> Scene:
-    """The scene after ``duration`` s of physics: objects at rest on the table.
+def settle_scene(scene: Scene, duration: float = 0.6, catalog: Catalog | None = None,
+                 max_duration: float = MAX_SETTLE) -> Scene:
+    """The scene after ``duration`` s of physics, and on while an object still moves (up to
+    ``max_duration`` s; ``BuiltScene.settle``): objects at rest on the table.
 
     Raises InputError when an object left the table top (fell or was pushed off).
     """
     built = build_scene(scene, catalog)
-    settled = built.settle(duration)
+    settled = built.settle(duration, max_duration)
     half = np.asarray(scene.table.size) / 2
     for p in settled.objects:
         if p.pos[2] < 0 or np.any(np.abs(p.pos[:2]) > half):

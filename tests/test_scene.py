@@ -126,6 +126,43 @@ def test_placements_do_not_overlap_and_settle(clutter):
         assert abs(after.pos[2] - lowest) < 0.003 or after.name == "ball"
 
 
+DRIFT_TOLERANCE = 5e-4  # m an object may move in the first second of a scene rebuilt from settled poses
+
+
+def _drift(scene: S.Scene, seconds: float = 1.0, catalog=None) -> np.ndarray:
+    """(n,) m each object moves in ``seconds`` of a scene built anew from ``scene``'s poses (velocities 0)."""
+    built = S.build_scene(scene, catalog)
+    start = built.object_poses()[:, :3].copy()
+    built._simulate(seconds)
+    return np.linalg.norm(built.object_poses()[:, :3] - start, axis=1)
+
+
+def test_settling_goes_on_while_an_object_still_rolls():
+    # A plum dropped 2 mm onto the table still rocks after 0.6 s; rebuilt from those poses (as the robot's
+    # scene is) it crept on. Settled until at rest, the rebuilt scene holds it still.
+    from edgs_jax.demo import upright
+
+    scene = S.Scene(objects=(upright("plum", 0.0, 0.0, 0.3), upright("mug", 0.2, 0.1, 0.0)))
+    built = S.build_scene(scene)
+    short = built.settle(0.6, max_duration=0.6)
+    assert built.moving()  # the premise: 0.6 s is not enough for this plum
+    assert _drift(short)[0] > 4 * DRIFT_TOLERANCE
+    settled = S.settle_scene(scene)
+    assert not S.build_scene(settled).moving()
+    assert np.all(_drift(settled) < DRIFT_TOLERANCE)
+    # The mug had come to rest: the longer settle leaves it within a hundredth of a millimetre.
+    np.testing.assert_allclose(settled.objects[1].pos, short.objects[1].pos, atol=1e-5)
+
+
+def test_settling_leaves_a_scene_at_rest_as_it_was(clutter):
+    # Nothing moves after the requested duration: no further physics, the same poses to the bit.
+    rest = S.Scene(objects=tuple(p for p in clutter.scene.objects if p.name != "ball"), camera=small_camera())
+    exact = S.settle_scene(rest, catalog=catalog, max_duration=0.6)
+    assert S.settle_scene(rest, catalog=catalog) == exact
+    with pytest.raises(InputError, match="settle durations"):
+        S.build_scene(rest, catalog).settle(-0.1)
+
+
 def test_object_poses_round_trip(clutter):
     built = S.build_scene(clutter.settled, catalog)
     poses = built.object_poses()
