@@ -64,7 +64,7 @@ PAPER_TABLE2 = [((), 44.9), (("instance",), 48.1), (("instance", "material"), 50
                 (("instance", "color", "shape", "position"), 64.2), (ds.ALL_DIMS, 64.4)]
 GT_MARGIN = 0.10  # m, comparatives in answerable requests lead by this much in ground truth
 MIN_TARGET_PIXELS = 400
-SCENE_VERSION = 3  # bump when scene generation changes (cache key)
+SCENE_VERSION = 4  # bump when scene generation changes (cache key): 4, settling until at rest and the pear's base
 PLAIN_SHARE = 0.25  # scenes of plain clutter, without look-alikes built in
 SEMANTIC_FAMILIES = ("use", "synonym", "category", "colour", "shape/material")  # tried before the spatial ones
 FUNCTIONS = ("something to drink from", "something to drink", "something to eat", "something to clean with",
