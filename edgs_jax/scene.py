@@ -301,12 +301,13 @@ class BuiltScene:
         """
         if not (duration >= 0 and max_duration >= 0):
             raise InputError(f"settle durations must be >= 0 s, got {duration} and {max_duration}")
-        self._simulate(duration)
-        elapsed = duration
-        while elapsed < max_duration - 1e-9 and self.moving():
-            window = min(REST_WINDOW, max_duration - elapsed)
-            self._simulate(window)
-            elapsed += window
+        dt = self.model.opt.timestep
+        done, most, window = (int(round(t / dt)) for t in (duration, max_duration, REST_WINDOW))
+        self.advance(done)
+        while done < most and self.moving():
+            steps = min(window, most - done)
+            self.advance(steps)
+            done += steps
         return self.current_scene()
 
     def moving(self) -> bool:
@@ -314,8 +315,9 @@ class BuiltScene:
         speed, spin = self.object_speeds()
         return bool(np.any(speed > REST_SPEED) or np.any(spin > REST_SPIN))
 
-    def _simulate(self, duration: float) -> None:
-        for _ in range(int(round(duration / self.model.opt.timestep))):
+    def advance(self, steps: int) -> None:
+        """Advances the physics ``steps`` time steps (``model.opt.timestep`` each), then forward kinematics."""
+        for _ in range(steps):
             mujoco.mj_step(self.model, self.data)
         mujoco.mj_forward(self.model, self.data)
 

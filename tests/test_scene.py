@@ -133,7 +133,7 @@ def _drift(scene: S.Scene, seconds: float = 1.0, catalog=None) -> np.ndarray:
     """(n,) m each object moves in ``seconds`` of a scene built anew from ``scene``'s poses (velocities 0)."""
     built = S.build_scene(scene, catalog)
     start = built.object_poses()[:, :3].copy()
-    built._simulate(seconds)
+    built.advance(int(round(seconds / built.model.opt.timestep)))
     return np.linalg.norm(built.object_poses()[:, :3] - start, axis=1)
 
 
