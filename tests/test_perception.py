@@ -124,6 +124,25 @@ def test_touching_objects_of_different_colours_split():
     assert ious.min() > 0.9, ious
 
 
+def test_pixels_on_a_gap_go_to_the_piece_nearest_in_3d():
+    """Cut pixels between two pieces: without points each takes the piece nearest in the image; with points
+    the piece whose nearest pixel lies nearest in 3-D (a pixel of the far surface next to the near one's edge)."""
+    from edgs_jax.perception.segment import _fill
+
+    labels = np.zeros((4, 8), dtype=np.int32)
+    labels[:, :3], labels[:, 5:] = 1, 2  # columns 3 and 4 cut
+    ys, xs = np.mgrid[0:4, 0:8] * 0.002
+    z = np.where(np.isin(np.arange(8), (0, 1, 2, 4)), 0.0, 0.05)[None].repeat(4, 0)  # column 3 far, 4 near
+    points = np.stack([xs, ys, z], axis=-1)
+    region = np.ones_like(labels, dtype=bool)
+    by_image = _fill(labels, region, 6.0)
+    by_space = _fill(labels, region, 6.0, points=points)
+    assert (by_image[:, 3] == 1).all() and (by_image[:, 4] == 2).all()
+    assert (by_space[:, 3] == 2).all() and (by_space[:, 4] == 1).all()
+    far = _fill(labels, region, 0.5, points=points)  # beyond max_px: stays cut
+    assert (far[:, 3:5] == 0).all() and (far[labels > 0] == labels[labels > 0]).all()
+
+
 def test_oracle_and_protocols(rendered):
     obs = rendered[0]
     masks = OracleSegmenter().segment(obs)

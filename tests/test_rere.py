@@ -130,6 +130,30 @@ def test_parts_of_one_object_are_joined(world, model):
         assert (best.mask & gt).sum() / (best.mask | gt).sum() > MASK_IOU and best.instance == name
 
 
+def test_a_sliver_seen_past_an_edge_is_its_own_object(monkeypatch):
+    """A plum 11 cm behind a purple cleanser bottle shows a sliver beside the bottle's edge (scene 137 of the
+    grounding experiment). The segmenter keeps the sliver's pixels to itself, and recognition does not join it
+    to the bottle (they touch in the image, 7 cm apart in 3-D): two plums stay in view. Joined regardless of
+    the gap, the sliver disappears into the bottle's segment."""
+    from edgs_jax.rere import attributes
+
+    placements = (S.ObjectPlacement("plum", (-0.048, -0.244, 0.024), (0.9709, 0.1111, -0.0651, 0.2019)),
+                  S.ObjectPlacement("plum", (0.157, 0.161, 0.024), (0.9910, 0.0922, -0.0899, -0.0374)),
+                  S.ObjectPlacement("cleanser_bottle", (0.048, 0.151, 0.102), (0.0032, 0.0, 0.0, 1.0), "purple"))
+    obs = S.render_observation(S.Scene(objects=placements))
+    sliver = obs.gt_mask(2)
+    assert 30 < sliver.sum() < 200  # the premise: only a sliver of the second plum shows
+    masks = GeometricSegmenter().segment(obs)
+    best = max(masks, key=lambda m: (m & sliver).sum())
+    assert (best == sliver).all()
+    plum_model = calibrate(names=("plum", "cleanser_bottle", "mug"), views=2)
+    segs = describe_segments(obs, masks, plum_model)
+    assert len(segs) == 3 and any((s.mask == sliver).all() for s in segs)
+    monkeypatch.setattr(attributes, "JOIN_GAP_SHARE", np.inf)
+    joined = describe_segments(obs, masks, plum_model)
+    assert len(joined) == 2 and any(s.mask[sliver].all() and s.mask[obs.gt_mask(3)].any() for s in joined)
+
+
 def test_describe_segments_rejects_bad_masks(world, model):
     obs, _ = world
     with pytest.raises(InputError, match="empty"):

@@ -31,8 +31,11 @@ GeometricSegmenter, step by step:
    more than ``overlap_share`` of the smaller (a spray head over its
    bottle, a mug's inside: objects stand side by side, not inside one
    another).
-5. Cut pixels go to the nearest piece (at most ``fill_px`` away); pieces
-   under ``min_pixels`` are dropped.
+5. Cut pixels go to a piece at most ``fill_px`` away in the image: inside a
+   geometric piece the nearest one; on a 3-D gap the one whose nearest
+   pixel is nearest in 3-D (so a sliver seen past an occluder's edge keeps
+   its own edge pixels and lends none to the occluder). Pieces under
+   ``min_pixels`` are dropped.
 Limitation: touching objects of one colour stay one segment.
 """
 
@@ -119,7 +122,7 @@ class GeometricSegmenter:
         pieces = _fill(pieces, geometric > 0, self.fill_px, same_as=geometric)
         chroma, size = _chromaticity(obs.rgb, pieces)
         core = self._join_colour_pieces(pieces, chroma, crease_h, crease_v)
-        pieces = _fill(core, fg, self.fill_px)
+        pieces = _fill(core, fg, self.fill_px, points=points)
         chroma, _ = _chromaticity(obs.rgb, pieces)
         pieces = self._join_attached(pieces, core, chroma, points)
         sizes = np.bincount(pieces.ravel())
@@ -233,15 +236,37 @@ def _edge_pixels(edge_h, edge_v, shape) -> np.ndarray:
     return edge
 
 
-def _fill(labels, region, max_px, same_as=None) -> np.ndarray:
-    """Unlabelled pixels of ``region`` take the nearest label within ``max_px`` (and the same ``same_as`` label)."""
+def _fill(labels, region, max_px, same_as=None, points=None) -> np.ndarray:
+    """Unlabelled pixels of ``region`` take a label within ``max_px`` pixels.
+
+    Without ``points`` the nearest label in the image (of the same ``same_as``
+    label where given); with ``points`` ((H, W, 3), metres) the label whose
+    nearest pixel in the image lies nearest in 3-D.
+    """
     if labels.max() == 0:
         return labels
-    dist, (iy, ix) = ndimage.distance_transform_edt(labels == 0, return_indices=True)
-    ok = region & (dist <= max_px)
-    if same_as is not None:
-        ok &= same_as[iy, ix] == same_as
-    return np.where(labels > 0, labels, np.where(ok, labels[iy, ix], 0)).astype(np.int32)
+    if points is None:
+        dist, (iy, ix) = ndimage.distance_transform_edt(labels == 0, return_indices=True)
+        ok = region & (dist <= max_px)
+        if same_as is not None:
+            ok &= same_as[iy, ix] == same_as
+        return np.where(labels > 0, labels, np.where(ok, labels[iy, ix], 0)).astype(np.int32)
+    free = region & (labels == 0)
+    best_d = np.full(labels.shape, np.inf)
+    best = np.zeros(labels.shape, dtype=np.int32)
+    r = int(np.ceil(max_px)) + 1
+    for label, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None:
+            continue
+        box = tuple(slice(max(s.start - r, 0), s.stop + r) for s in sl)
+        dist, (iy, ix) = ndimage.distance_transform_edt(labels[box] != label, return_indices=True)
+        p = points[box]
+        d = p - p[iy, ix]
+        d3 = np.sqrt(np.einsum("...k,...k->...", d, d))
+        closer = free[box] & (dist <= max_px) & (d3 < best_d[box])  # NaN points compare False
+        best_d[box][closer] = d3[closer]
+        best[box][closer] = label
+    return np.where(labels > 0, labels, best).astype(np.int32)
 
 
 def _chromaticity(rgb, labels):

@@ -46,6 +46,7 @@ CHROMA_SCALE = 0.025
 BRIGHTNESS_SCALE = 0.12
 JOIN_FIT = 20.0  # a joined union must fit some object's prototype this well (squared scaled distance)
 JOIN_GAIN = 2.0
+JOIN_GAP_SHARE = 0.5  # two pieces of one object lie closer in 3-D than this share of the union's longest extent
 BRIDGE_HEIGHT = 0.005  # m: a gap pixel "stands on the table" this high above it
 JOIN_CHROMA = 0.06  # parts of one colour: same colour name, or chromaticity within this L1 distance
 LATERAL_SPLIT = 0.08  # m
@@ -159,6 +160,17 @@ def _bridged(a: np.ndarray, b: np.ndarray, height: np.ndarray, max_px: int = 80)
     return bool(np.mean(standing) >= 0.8)  # a stray table pixel where a thin object's outline bends
 
 
+def _gap(frame: FrameCache, a: np.ndarray, b: np.ndarray) -> float:
+    """Least 3-D distance (m) between the valid points of masks a and b; inf when either has none."""
+    from scipy.spatial import cKDTree
+
+    pa, pb = frame.points[a & frame.valid], frame.points[b & frame.valid]
+    if not len(pa) or not len(pb):
+        return float("inf")
+    small, big = (pa, pb) if len(pa) < len(pb) else (pb, pa)
+    return float(cKDTree(big).query(small)[0].min())
+
+
 def join_parts(frame: FrameCache, masks: list, model: PerceptionModel) -> list:
     """Joins segments of one colour that are better explained as one known object.
 
@@ -169,7 +181,10 @@ def join_parts(frame: FrameCache, masks: list, model: PerceptionModel) -> list:
     crosses no table (an occluder, or pixels left out), are joined when their union's
     nearest-prototype distance is below ``JOIN_FIT`` and beats the sum of
     the pieces' own distances by ``JOIN_GAIN`` (one object explaining both
-    better than two).
+    better than two), and when their points come closer in 3-D than
+    ``JOIN_GAP_SHARE`` of the union's longest extent (a sliver of a plum
+    seen past a bottle's edge touches the bottle in the image but lies
+    beyond it: not a part of it).
     """
     masks = [np.asarray(m, dtype=bool) for m in masks]
     feats = [segment_features(frame, m) for m in masks]
@@ -190,7 +205,8 @@ def join_parts(frame: FrameCache, masks: list, model: PerceptionModel) -> list:
                 union = masks[i] | masks[j]
                 f = segment_features(frame, union)
                 fit = instance_distances(model, f).min()
-                if fit <= JOIN_FIT and fit + JOIN_GAIN < fits[i] + fits[j]:
+                if (fit <= JOIN_FIT and fit + JOIN_GAIN < fits[i] + fits[j]
+                        and _gap(frame, masks[i], masks[j]) < JOIN_GAP_SHARE * max(f.extents)):
                     masks[i], feats[i], fits[i] = union, f, fit
                     del masks[j], feats[j], fits[j], colors[j]
                     joined = True
