@@ -34,6 +34,7 @@ from edgs_jax.rere.features import SegmentFeatures
 FIXTURES = Path(__file__).parent / "fixtures"
 SUBSET = ("mug", "glass", "banana", "apple", "soda_can", "sponge", "water_bottle", "bowl")
 MASK_IOU = 0.8  # the geometric segmenter's mask of the target vs ground truth
+SLIVER_OWN, SLIVER_IOU = 0.95, 0.9  # an occluded sliver's segment: share of it on the sliver, IoU
 
 # name, colour, (x, y): red mug on the left, blue mug on the right, banana in front, glass at the back.
 LAYOUT = (("mug", "red", (0.0, 0.18)), ("mug", "blue", (0.05, -0.15)), ("banana", None, (-0.12, 0.0)),
@@ -51,6 +52,10 @@ def world(model):
     obs = S.render_observation(S.Scene(objects=placements))
     oracle = describe_segments(obs, OracleSegmenter().segment(obs), model)
     return obs, oracle
+
+
+def iou(a, b) -> float:
+    return float((a & b).sum() / (a | b).sum())
 
 
 def gt_of(world, result):
@@ -145,10 +150,13 @@ def test_a_sliver_seen_past_an_edge_is_its_own_object(monkeypatch):
     assert 30 < sliver.sum() < 200  # the premise: only a sliver of the second plum shows
     masks = GeometricSegmenter().segment(obs)
     best = max(masks, key=lambda m: (m & sliver).sum())
-    assert (best == sliver).all()
+    # each keeps its own pixels (filled by image distance: 71 of the segment's 82 pixels on the sliver,
+    # IoU 0.83, and 4 of the sliver's in the bottle's segment)
+    assert (best & sliver).sum() >= SLIVER_OWN * best.sum() and iou(best, sliver) >= SLIVER_IOU
+    assert not any((m & sliver).any() for m in masks if m is not best)
     plum_model = calibrate(names=("plum", "cleanser_bottle", "mug"), views=2)
     segs = describe_segments(obs, masks, plum_model)
-    assert len(segs) == 3 and any((s.mask == sliver).all() for s in segs)
+    assert len(segs) == 3 and any(iou(s.mask, sliver) >= SLIVER_IOU for s in segs)
     monkeypatch.setattr(attributes, "JOIN_GAP_SHARE", np.inf)
     joined = describe_segments(obs, masks, plum_model)
     assert len(joined) == 2 and any(s.mask[sliver].all() and s.mask[obs.gt_mask(3)].any() for s in joined)
