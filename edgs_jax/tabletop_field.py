@@ -9,6 +9,15 @@ prisms and upright or lying convex shapes seen from above, and overfills
 below overhangs (a mug's handle, the far side of a lying banana's bow),
 which only makes the hand keep clear of space it cannot see.
 
+A low round target (a small fruit: top under ``ROUND_MAX_TOP``, footprint axes
+within ``ROUND_MAX_ASPECT`` of each other, a domed top: under
+``ROUND_MAX_FLAT_TOP`` of its points in the top tenth of its height) is
+closed by mirroring instead: a column holds H - top(x, y) <= z <= top(x, y),
+H its height, exact for a sphere or an upright ellipsoid, whose lower half
+curves in under the equator where the extrusion would put material the
+fingers close on and miss. (Larger round fruit keep the extrusion: their
+grasps were measured with it.)
+
 The field is the signed Euclidean distance transform of that occupancy on
 a cubic grid with a fixed node count (one compile for every object):
 negative inside, positive outside, accurate to about half a voxel. Its
@@ -30,6 +39,9 @@ PADDING = 0.025  # m of free grid around the object on every side (the closing f
 CLUTTER_HALF_EXTENT = 0.2  # m, half the side of the clutter field's cube about the target
 CLUTTER_NODES = 48  # nodes per axis of the clutter field (voxel 8.5 mm)
 CLUTTER_FLOOR = -0.02  # m, the clutter cube's lowest plane (just below the table)
+ROUND_MAX_TOP = 0.04  # m: mirrored completion only for targets lower than this (the paper's objects are 4.8 cm or more)
+ROUND_MAX_ASPECT = 1.5  # ratio of the footprint's principal standard deviations
+ROUND_MAX_FLAT_TOP = 0.5  # share of the points within the top tenth of the height (a box's top face: 0.7 or more)
 
 
 def _grid(points: np.ndarray, nodes: int):
@@ -43,10 +55,11 @@ def _grid(points: np.ndarray, nodes: int):
     return origin, voxel
 
 
-def occupancy(points: np.ndarray, nodes: int, origin=None, voxel=None):
+def occupancy(points: np.ndarray, nodes: int, origin=None, voxel=None, mirror: bool = False):
     """(inside (n, n, n) bool, origin (3,), voxel) of the extruded object on an n^3 grid.
 
     The grid fits the points (plus ``PADDING``) unless ``origin`` and ``voxel`` are given.
+    mirror: each column from H - top up to top (H the highest point) instead of from the table.
     """
     if origin is None:
         origin, voxel = _grid(points, nodes)
@@ -61,8 +74,23 @@ def occupancy(points: np.ndarray, nodes: int, origin=None, voxel=None):
     filled = ndimage.maximum_filter(np.where(seen, top, -np.inf), size=3)
     top = np.where(seen, top, np.where(closed, filled, -np.inf))
     z = origin[2] + voxel * np.arange(nodes)
-    inside = (z[None, None, :] >= 0.0) & (z[None, None, :] <= top[:, :, None])
+    bottom = np.maximum(points[:, 2].max() - top, 0.0) if mirror and len(points) else np.zeros_like(top)
+    inside = (z[None, None, :] >= bottom[:, :, None]) & (z[None, None, :] <= top[:, :, None])
     return inside, origin, voxel
+
+
+def is_low_round(points: np.ndarray) -> bool:
+    """Whether seen points (m, 3) are a low round target (see the module docstring)."""
+    points = np.asarray(points, dtype=float)
+    if len(points) < 3:
+        return False
+    height = float(points[:, 2].max())
+    if height >= ROUND_MAX_TOP:
+        return False
+    spread = np.linalg.eigvalsh(np.cov((points[:, :2] - points[:, :2].mean(axis=0)).T))  # ascending
+    if spread[0] <= 0.0 or np.sqrt(spread[1] / spread[0]) >= ROUND_MAX_ASPECT:
+        return False
+    return float(np.mean(points[:, 2] > 0.9 * height)) < ROUND_MAX_FLAT_TOP
 
 
 def _signed(inside: np.ndarray, origin, voxel) -> SDFField:
@@ -78,8 +106,10 @@ def _signed(inside: np.ndarray, origin, voxel) -> SDFField:
 
 
 def tabletop_field(points: np.ndarray, nodes: int = 40) -> SDFField:
-    """SDFField (world coordinates, n^3 nodes) of a tabletop object's seen points (m, 3) world."""
-    return _signed(*occupancy(np.asarray(points, dtype=float), nodes))
+    """SDFField (world coordinates, n^3 nodes) of a tabletop object's seen points (m, 3) world
+    (mirrored about mid-height for a low round target, ``is_low_round``)."""
+    points = np.asarray(points, dtype=float)
+    return _signed(*occupancy(points, nodes, mirror=is_low_round(points)))
 
 
 def clutter_field(points: np.ndarray, center, half_extent: float = CLUTTER_HALF_EXTENT,
