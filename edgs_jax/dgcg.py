@@ -146,7 +146,8 @@ def prepare_target(depth, K, T_world_camera, mask=None, cloud=None, field_nodes:
     bool; or cloud: (points (n, 3), normals (n, 3)) world, outward normals.
     field_nodes: the field's fixed node count per axis (one compile for all objects).
     completion: how the unseen back is closed: "table" (the seen surface
-    extruded down to the table, ``edgs_jax.tabletop_field``) or "mirror"
+    extruded down to the table, a low round target's mirrored about its
+    mid-height: ``edgs_jax.tabletop_field``) or "mirror"
     (``edgs_jax.objects.cloud_sdf_field``, for objects not on a table).
     """
     if completion not in ("table", "mirror"):

@@ -92,7 +92,7 @@ def characteristic_centroid(mask: np.ndarray, skeleton_px: np.ndarray):
     return c, skeleton_px[i].copy()
 
 
-def _principal_2d(points: np.ndarray):
+def principal_2d(points: np.ndarray):
     """(unit direction (2,), anisotropy) of the principal axis of (n, 2) points."""
     centred = points - points.mean(axis=0)
     evals, evecs = np.linalg.eigh(centred.T @ centred / max(len(points), 1))
@@ -107,10 +107,10 @@ def skeleton_tangent(mask: np.ndarray, skeleton_px: np.ndarray, c_star: np.ndarr
     radius = max(TANGENT_RADIUS_FRAC * extent, 3.0)
     near = skeleton_px[np.sum((skeleton_px - c_star) ** 2, axis=1) <= radius**2]
     if len(near) >= MIN_TANGENT_PIXELS:
-        t, aniso = _principal_2d(near)
+        t, aniso = principal_2d(near)
         if aniso >= MIN_TANGENT_ANISOTROPY:
             return t, True
-    t, _ = _principal_2d(np.stack([u, v], axis=1).astype(float))
+    t, _ = principal_2d(np.stack([u, v], axis=1).astype(float))
     return t, False
 
 

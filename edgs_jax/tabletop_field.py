@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import ndimage
 
+from edgs_jax.features import principal_2d
 from edgs_kernels.sdf import SDFField
 
 PADDING = 0.025  # m of free grid around the object on every side (the closing fingers' approach)
@@ -87,8 +88,7 @@ def is_low_round(points: np.ndarray) -> bool:
     height = float(points[:, 2].max())
     if height >= ROUND_MAX_TOP:
         return False
-    spread = np.linalg.eigvalsh(np.cov((points[:, :2] - points[:, :2].mean(axis=0)).T))  # ascending
-    if spread[0] <= 0.0 or np.sqrt(spread[1] / spread[0]) >= ROUND_MAX_ASPECT:
+    if principal_2d(points[:, :2])[1] >= ROUND_MAX_ASPECT:
         return False
     return float(np.mean(points[:, 2] > 0.9 * height)) < ROUND_MAX_FLAT_TOP
 

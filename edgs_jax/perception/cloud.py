@@ -90,6 +90,16 @@ def masked_cloud(obs: Observation, mask, min_points: int = MIN_CLOUD_POINTS) -> 
     return points[keep], normals[keep]
 
 
+def least_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Least distance (m) between point sets a (n, 3) and b (m, 3); inf when either is empty."""
+    from scipy.spatial import cKDTree
+
+    if not len(a) or not len(b):
+        return float("inf")
+    small, big = (a, b) if len(a) < len(b) else (b, a)
+    return float(cKDTree(big).query(small)[0].min())
+
+
 def voxel_thin(points: np.ndarray, voxel: float, max_points: int | None = None) -> np.ndarray:
     """Indices (k,) of one point per ``voxel`` m cell (the first, in input order), at most
     ``max_points`` of them (evenly spaced); deterministic."""

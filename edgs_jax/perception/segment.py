@@ -50,7 +50,7 @@ from skimage.color import rgb2lab
 
 from edgs_jax.errors import InputError
 from edgs_jax.perception.camera import Observation
-from edgs_jax.perception.cloud import cloud_with_normals
+from edgs_jax.perception.cloud import cloud_with_normals, least_distance
 from edgs_jax.perception.plane import TABLE_PLANE, Plane, fit_plane_ransac
 
 
@@ -166,8 +166,6 @@ class GeometricSegmenter:
 
     def _join_attached(self, pieces, core, chroma, points) -> np.ndarray:
         """Joins adjacent same-colour pieces whose core (unfilled) points come within ``attach_m`` in 3-D."""
-        from scipy.spatial import cKDTree
-
         keys, _, _ = _borders(pieces, None)
         n = pieces.max()
         union = _UnionFind(n)
@@ -183,7 +181,7 @@ class GeometricSegmenter:
             near_a = pts[ndimage.binary_dilation(pc == b, iterations=reach) & (cc == a)]
             near_b = pts[ndimage.binary_dilation(pc == a, iterations=reach) & (cc == b)]
             near_a, near_b = near_a[np.isfinite(near_a[:, 0])], near_b[np.isfinite(near_b[:, 0])]
-            attached = len(near_a) and len(near_b) and cKDTree(near_a).query(near_b)[0].min() < self.attach_m
+            attached = least_distance(near_a, near_b) < self.attach_m
             if attached or _footprint_overlap(points[core == a], points[core == b]) > self.overlap_share:
                 union.join(a, b)
         return union.relabel(pieces)

@@ -35,6 +35,7 @@ from scipy import ndimage
 
 from edgs_jax.errors import InputError
 from edgs_jax.perception.camera import Observation
+from edgs_jax.perception.cloud import least_distance
 from edgs_jax.perception.plane import TABLE_PLANE, Plane
 from edgs_jax.rere.calibrate import PerceptionModel
 from edgs_jax.rere.features import FrameCache, SegmentFeatures, segment_features
@@ -160,17 +161,6 @@ def _bridged(a: np.ndarray, b: np.ndarray, height: np.ndarray, max_px: int = 80)
     return bool(np.mean(standing) >= 0.8)  # a stray table pixel where a thin object's outline bends
 
 
-def _gap(frame: FrameCache, a: np.ndarray, b: np.ndarray) -> float:
-    """Least 3-D distance (m) between the valid points of masks a and b; inf when either has none."""
-    from scipy.spatial import cKDTree
-
-    pa, pb = frame.points[a & frame.valid], frame.points[b & frame.valid]
-    if not len(pa) or not len(pb):
-        return float("inf")
-    small, big = (pa, pb) if len(pa) < len(pb) else (pb, pa)
-    return float(cKDTree(big).query(small)[0].min())
-
-
 def join_parts(frame: FrameCache, masks: list, model: PerceptionModel) -> list:
     """Joins segments of one colour that are better explained as one known object.
 
@@ -191,6 +181,9 @@ def join_parts(frame: FrameCache, masks: list, model: PerceptionModel) -> list:
     fits = [instance_distances(model, f).min() for f in feats]
     colors = [max(color_probabilities(model, f).items(), key=lambda kv: kv[1])[0] for f in feats]
 
+    def seen(mask):
+        return frame.points[mask & frame.valid]
+
     def joinable(i, j):
         same = colors[i] == colors[j] or np.abs(feats[i].chroma - feats[j].chroma).sum() < JOIN_CHROMA
         return same and (_adjacent(masks[i], masks[j]) or _bridged(masks[i], masks[j], frame.height))
@@ -206,7 +199,7 @@ def join_parts(frame: FrameCache, masks: list, model: PerceptionModel) -> list:
                 f = segment_features(frame, union)
                 fit = instance_distances(model, f).min()
                 if (fit <= JOIN_FIT and fit + JOIN_GAIN < fits[i] + fits[j]
-                        and _gap(frame, masks[i], masks[j]) < JOIN_GAP_SHARE * max(f.extents)):
+                        and least_distance(seen(masks[i]), seen(masks[j])) < JOIN_GAP_SHARE * max(f.extents)):
                     masks[i], feats[i], fits[i] = union, f, fit
                     del masks[j], feats[j], fits[j], colors[j]
                     joined = True
