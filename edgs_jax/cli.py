@@ -130,6 +130,9 @@ def _planner_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--verify-modes", type=int, default=PlannerConfig.verify_modes,
                    help="nominal modes --verify samples and checks in turn while none of the checked candidates "
                         f"passes (default {PlannerConfig.verify_modes})")
+    g.add_argument("--verify-feasible", action="store_true",
+                   help="where no force-closure candidate passes --verify, check each mode's best feasible "
+                        "ones outside force closure too (PlannerConfig.verify_feasible)")
     g.add_argument("--mu", type=float, help="friction coefficient (overrides the material RERE reads)")
     g.add_argument("--material", help="material class of the target (e.g. plastic, metal, ceramic)")
 
@@ -209,7 +212,8 @@ def planner_config(args):
     if args.verify_top < 1:
         raise errors.InputError(f"--verify-top must be >= 1, got {args.verify_top}")
     stomp = StompConfig(num_iterations=12, num_rollouts=8) if args.fast else StompConfig()
-    return PlannerConfig(num_candidates=n, verify_top=args.verify_top, verify_modes=args.verify_modes, stomp=stomp)
+    return PlannerConfig(num_candidates=n, verify_top=args.verify_top, verify_modes=args.verify_modes,
+                         verify_feasible=args.verify_feasible, stomp=stomp)
 
 
 # ----------------------------------------------------------------------------- main

@@ -124,6 +124,12 @@ class PlannerConfig:
     verify_modes: how many nominal modes are sampled and checked in turn while
     none of a mode's checked candidates passes the ``verifier`` (1: only the first), or
     while none of the verified ones' planned motions passes the ``path_check``.
+    verify_feasible: with a ``verifier``, where no force-closure candidate of any mode passes it
+    (with a ``path_check``: none whose planned motion passes that), each sampled mode's best
+    ``verify_top`` feasible candidates outside force closure (by epsilon, reachable) are checked
+    in turn, the modes in search order; the first mode with one that passes (and whose motion
+    passes the ``path_check``) is chosen. Default False: force closure only, as the paper's DGR
+    (the simulation, not the wrench model, then says that a grasp holds).
     require_verified: with a ``verifier``, raise NoGraspError where nothing passed it (and,
     with a ``path_check``, where no planned motion passed that) instead of returning the
     best-ranked unchecked plan (default False: that plan is returned, ``verified`` says so).
@@ -161,6 +167,7 @@ class PlannerConfig:
     motion_slack: float = 0.25
     verify_top: int = 16
     verify_modes: int = 1
+    verify_feasible: bool = False
     require_verified: bool = False
     stomp: StompConfig = StompConfig()
     refine_steps: int = 0
@@ -582,10 +589,12 @@ def plan_grasp(
         return _Mode(_with_clearance(batch, jnp.asarray(clear)), k_o, grid[best_d], pivots[best_d], objects_m,
                      table_m, blocked)
 
-    def rank(mode: _Mode) -> np.ndarray:
-        """The force-closure candidates' indices, ranked: by epsilon, reachable only (the lift too), those
-        whose arm comes near a neighbour last (among the best ARM_CHECKED; padded: a fixed shape)."""
-        fc, epsilon = np.asarray(mode.batch.force_closure), np.asarray(mode.batch.epsilon, dtype=float)
+    def rank(mode: _Mode, pool: np.ndarray | None = None) -> np.ndarray:
+        """The force-closure candidates' indices (or pool's, (N,) bool), ranked: by epsilon, reachable only
+        (the lift too), those whose arm comes near a neighbour last (among the best ARM_CHECKED; padded: a
+        fixed shape)."""
+        fc = np.asarray(mode.batch.force_closure) if pool is None else pool
+        epsilon = np.asarray(mode.batch.epsilon, dtype=float)
         reach = np.asarray(_reachable(mode.batch.action, jnp.asarray(T_world_base, f32), config.pregrasp_distance))
         if config.lift > 0:
             reach = reach & lift_reachable(np.asarray(mode.batch.action), np.flatnonzero(fc & reach), q_current,
@@ -594,7 +603,8 @@ def plan_grasp(
         order = order[reach[order]]
         if len(order) == 0:
             raise UnreachableError(
-                f"none of the {int(fc.sum())} force-closure candidates is reachable by the UR5 "
+                f"none of the {int(fc.sum())} {'force-closure' if pool is None else 'pooled'} candidates is "
+                f"reachable by the UR5 "
                 f"({'grasp, pre-grasp and lift' if config.lift > 0 else 'grasp and pre-grasp'}) from its base at "
                 f"{np.round(T_world_base[:3, 3], 3).tolist()} (target centre {np.round(target.center, 3).tolist()})")
         head = order[:ARM_CHECKED]
@@ -613,11 +623,13 @@ def plan_grasp(
         return order, verified
 
     neighbours = padded_cloud(clutter, CLUTTER_VOXEL, CLUTTER_POINTS)  # the arm check's cloud, every mode's
+    sampled: list[_Mode] = []  # every mode sampled, in search order (verify_feasible goes through them again)
 
     def ranked(attempt: int, best_d: int) -> tuple[_Mode, np.ndarray | None]:
         """(mode sampled about grid row best_d, its ranked force-closure candidates or None without force
         closure); raises UnreachableError where the UR5 reaches none of them."""
         mode = sample_mode(attempt, best_d)
+        sampled.append(mode)
         clock.lap("candidates", mode.batch.epsilon)
         if not np.asarray(mode.batch.force_closure).any():
             return mode, None
@@ -638,35 +650,6 @@ def plan_grasp(
             continue
         if order is not None:
             break
-
-    if order is None and unreachable is not None:
-        raise unreachable
-    if order is None:
-        epsilon, feasible = np.asarray(mode.batch.epsilon, dtype=float), np.asarray(mode.batch.feasible)
-        best = float(epsilon[feasible].max()) if feasible.any() else float(epsilon.max())
-        raise NoGraspError(
-            f"no force-closure candidate among {len(epsilon)} ({int(feasible.sum())} feasible, "
-            f"{int(mode.blocked.sum())} more blocked by neighbouring objects); "
-            f"best epsilon {best:.4g} (mu = {mu})", best_epsilon=best)
-    verified = None
-    if verifier is not None and config.verify_top > 0:
-        order, verified = verify(mode, order)
-    later = iter(enumerate(order_d[used + 1: used + config.verify_modes], start=used + 1))
-
-    def next_verified():
-        """(mode, order, verdicts) of the next nominal mode (up to verify_modes in all) with a candidate
-        that passes the verifier, or None."""
-        for attempt, best_d in later:
-            try:
-                other, other_order = ranked(attempt, best_d)
-            except UnreachableError:
-                continue
-            if other_order is None:
-                continue
-            other_order, other_verified = verify(other, other_order)
-            if other_verified.any():
-                return other, other_order, other_verified
-        return None
 
     obstacles = scene_obstacles(depth, K, T_world_camera) if obstacles is None else obstacles
 
@@ -698,24 +681,87 @@ def plan_grasp(
             clock.lap("path check")
         return top, motions, best, path_verified
 
-    # None of the checked holds: the next nominal modes are sampled and checked in turn; the first with a
-    # verified candidate replaces this one, else this one stays.
-    choice = (mode, order, verified)
-    if verified is not None and not verified.any():
-        choice = next_verified() or choice
-    clock.lap("ranking")
-    staged = motion_stage(choice)
-    if path_check is not None and choice[2] is not None and choice[2].any():
-        # Every verified motion failed the path check: the later modes with verified candidates, in turn;
-        # if none of theirs passes either, the first stays.
-        first = (choice, staged)
-        while not (staged[3] == 1).any():
-            choice = next_verified()
+    def passed_checks(choice, staged) -> bool:
+        """Whether a (mode, order, verdicts) and its motion stage passed the checks there are."""
+        if path_check is not None:
+            return bool((staged[3] == 1).any())
+        return choice[2] is not None and bool(choice[2].any())
+
+    def feasible_choice():
+        """((mode, order, verdicts), motion stage) of the first sampled mode whose best feasible candidates
+        outside force closure hold one that passes the verifier (and the path check), or None."""
+        for other in list(sampled):
+            pool = np.asarray(other.batch.feasible) & ~np.asarray(other.batch.force_closure)
+            if not pool.any():
+                continue
+            try:
+                pooled = rank(other, pool)
+            except UnreachableError:
+                continue
+            pooled, pooled_verified = verify(other, pooled)
             clock.lap("ranking")
-            if choice is None:
-                choice, staged = first
-                break
-            staged = motion_stage(choice)
+            if pooled_verified.any():
+                choice = (other, pooled, pooled_verified)
+                staged = motion_stage(choice)
+                if passed_checks(choice, staged):
+                    return choice, staged
+        return None
+
+    fallback = config.verify_feasible and verifier is not None and config.verify_top > 0
+    found = feasible_choice() if order is None and unreachable is None and fallback else None
+    if order is None and found is None and unreachable is not None:
+        raise unreachable
+    if order is None and found is None:
+        epsilon, feasible = np.asarray(mode.batch.epsilon, dtype=float), np.asarray(mode.batch.feasible)
+        best = float(epsilon[feasible].max()) if feasible.any() else float(epsilon.max())
+        raise NoGraspError(
+            f"no force-closure candidate among {len(epsilon)} ({int(feasible.sum())} feasible, "
+            f"{int(mode.blocked.sum())} more blocked by neighbouring objects); "
+            f"best epsilon {best:.4g} (mu = {mu})", best_epsilon=best)
+    if found is None:
+        verified = None
+        if verifier is not None and config.verify_top > 0:
+            order, verified = verify(mode, order)
+        later = iter(enumerate(order_d[used + 1: used + config.verify_modes], start=used + 1))
+
+        def next_verified():
+            """(mode, order, verdicts) of the next nominal mode (up to verify_modes in all) with a candidate
+            that passes the verifier, or None."""
+            for attempt, best_d in later:
+                try:
+                    other, other_order = ranked(attempt, best_d)
+                except UnreachableError:
+                    continue
+                if other_order is None:
+                    continue
+                other_order, other_verified = verify(other, other_order)
+                if other_verified.any():
+                    return other, other_order, other_verified
+            return None
+
+        # None of the checked holds: the next nominal modes are sampled and checked in turn; the first with a
+        # verified candidate replaces this one, else this one stays.
+        choice = (mode, order, verified)
+        if verified is not None and not verified.any():
+            choice = next_verified() or choice
+        clock.lap("ranking")
+        staged = motion_stage(choice)
+        if path_check is not None and choice[2] is not None and choice[2].any():
+            # Every verified motion failed the path check: the later modes with verified candidates, in turn;
+            # if none of theirs passes either, the first stays.
+            first = (choice, staged)
+            while not (staged[3] == 1).any():
+                choice = next_verified()
+                clock.lap("ranking")
+                if choice is None:
+                    choice, staged = first
+                    break
+                staged = motion_stage(choice)
+        if fallback and not passed_checks(choice, staged):
+            # Nothing in force closure held: the feasible candidates outside it, mode by mode.
+            found = feasible_choice()
+    if found is not None:
+        choice, staged = found
     mode, order, verified = choice
     top, motions, best, path_verified = staged
     if config.require_verified and verified is not None:

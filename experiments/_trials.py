@@ -112,7 +112,8 @@ def _record_result(record: Attempt, result) -> None:
             action=[round(float(v), 5) for v in plan.action],
             approach_z=round(float(rotvec_to_mat(jnp.asarray(plan.action[3:6]))[2, 0]), 4),  # palm normal, world z
             fingers=int(plan.contact_active[b].sum()), palm=bool(plan.palm_active[b]),
-            opposition=round(float(plan.opposition[b]), 4), force_closure=int(plan.force_closure.sum()))
+            opposition=round(float(plan.opposition[b]), 4), force_closure=int(plan.force_closure.sum()),
+            chosen_force_closure=bool(plan.force_closure[b]))
         if plan.verified is not None:  # the verified ones rank first: the chosen one of the top 3 passed if
             passed = int(plan.verified.sum())  # it lies among them
             record.extra.update(verified=int(len(plan.verified)), verify_passed=passed,
@@ -193,6 +194,9 @@ def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
     p.add_argument("--verify-modes", type=int, default=PlannerConfig.verify_modes,
                    help="with --verify: nominal modes sampled and checked in turn while none of the checked "
                         f"candidates passes (default {PlannerConfig.verify_modes})")
+    p.add_argument("--verify-feasible", action="store_true",
+                   help="with --verify: where no force-closure candidate passes, each mode's best feasible ones "
+                        "outside force closure are checked too (PlannerConfig.verify_feasible)")
     p.add_argument("--require-verified", action="store_true",
                    help="with --verify: an attempt where no checked candidate (or, with path, no planned motion) "
                         "passes is not executed; it counts as no candidate")
@@ -213,7 +217,8 @@ def planner_config(args: argparse.Namespace) -> PlannerConfig:
     --verify-modes, --require-verified, --refine-steps, --table-guard and --crowd-radius as given
     (``PlannerConfig`` refuses verify_modes below 1, a negative crowd radius)."""
     return PlannerConfig(num_candidates=512 if args.quick else PlannerConfig.num_candidates,
-                         verify_modes=args.verify_modes, require_verified=args.require_verified,
+                         verify_modes=args.verify_modes, verify_feasible=args.verify_feasible,
+                         require_verified=args.require_verified,
                          refine_steps=args.refine_steps, table_guard=args.table_guard,
                          crowd_radius=args.crowd_radius)
 
@@ -221,6 +226,6 @@ def planner_config(args: argparse.Namespace) -> PlannerConfig:
 def settings(args: argparse.Namespace) -> dict:
     """The options a results file records (seed, size and planner settings)."""
     return {"seed": args.seed, "quick": args.quick, "verify": args.verify, "verify_modes": args.verify_modes,
-            "require_verified": args.require_verified, "refine_steps": args.refine_steps,
+            "verify_feasible": args.verify_feasible, "require_verified": args.require_verified, "refine_steps": args.refine_steps,
             "table_guard": args.table_guard, "crowd_radius": args.crowd_radius}
 

@@ -265,3 +265,14 @@ def test_verify_option_names_a_protocol(capsys):
     with pytest.raises(SystemExit):
         parser.parse_args(["demo", "--verify", "shake"])
     assert "invalid choice: 'shake'" in capsys.readouterr().err
+
+
+def test_planner_options_reach_the_planner_config():
+    from edgs_jax.cli import build_parser, planner_config
+    from edgs_jax.planner import PlannerConfig
+
+    parser = build_parser()
+    default = planner_config(parser.parse_args(["demo"]))
+    assert (default.verify_modes, default.verify_feasible) == (PlannerConfig.verify_modes, False)
+    wide = planner_config(parser.parse_args(["demo", "--verify", "path", "--verify-modes", "16", "--verify-feasible"]))
+    assert (wide.verify_modes, wide.verify_feasible) == (16, True)

@@ -72,8 +72,9 @@ def test_planner_settings_come_from_the_options():
             config.crowd_radius) == (512, 4, 5, True, 0.0)
     assert not config.require_verified
     assert T.settings(args) == {"seed": 2, "quick": True, "verify": "path", "verify_modes": 4,
-                                "require_verified": False, "refine_steps": 5, "table_guard": True,
+                                "verify_feasible": False, "require_verified": False, "refine_steps": 5, "table_guard": True,
                                 "crowd_radius": 0.0}
     default = T.planner_config(T.parser("doc", "quick").parse_args([]))
     assert default == PlannerConfig()
     assert not T.planner_config(T.parser("doc", "quick").parse_args(["--no-table-guard"])).table_guard
+    assert T.planner_config(T.parser("doc", "quick").parse_args(["--verify-feasible"])).verify_feasible

@@ -338,6 +338,72 @@ def test_a_verified_mode_whose_motions_all_fail_the_path_check_moves_to_the_next
     np.testing.assert_array_equal(never.nominal, first.nominal)
 
 
+def _rows_of(plan, actions):
+    """Rows of plan.candidates equal to each of actions (k, 12)."""
+    return np.array([int(np.flatnonzero((plan.candidates == a).all(axis=1))[0]) for a in actions])
+
+
+def test_verify_feasible_checks_the_feasible_candidates_outside_force_closure_where_none_in_it_passes(mug_view):
+    """verify_feasible: where no force-closure candidate of any mode passes the verifier, each sampled mode's
+    best feasible candidates outside force closure are checked (by epsilon); the first that passes is chosen.
+    Off (the default), or with nothing passing there either, the plan is the one without it."""
+    obj, obs = mug_view
+    args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
+    config = PlannerConfig(num_candidates=CONFIG.num_candidates, stomp=CONFIG.stomp, verify_modes=2)
+    assert not PlannerConfig().verify_feasible
+    calls = []
+
+    def rejects(actions):
+        calls.append(np.array(actions))
+        return np.zeros(len(actions), bool)
+
+    plain = plan_grasp(*args, mu=obj.mu, config=config, seed=0, verifier=rejects)
+    in_closure = len(calls)  # one call a mode with force closure
+    assert in_closure >= 1 and not plain.verified.any()
+
+    calls.clear()
+    wide = PlannerConfig(num_candidates=CONFIG.num_candidates, stomp=CONFIG.stomp, verify_modes=2,
+                         verify_feasible=True)
+    never = plan_grasp(*args, mu=obj.mu, config=wide, seed=0, verifier=rejects)
+    assert len(calls) > in_closure  # the pooled candidates were checked too, and nothing passed
+    np.testing.assert_array_equal(never.action, plain.action)
+
+    calls.clear()
+    plan = plan_grasp(*args, mu=obj.mu, config=wide, seed=0,
+                      verifier=lambda a: calls.append(np.array(a)) or np.full(len(a), len(calls) > in_closure))
+    assert len(calls) == in_closure + 1 and plan.verified.all()  # the first pooled mode's check passed
+    checked = _rows_of(plan, calls[-1])
+    assert plan.feasible[checked].all() and not plan.force_closure[checked].any()
+    assert (np.diff(plan.epsilon[checked]) <= 0).all()  # best epsilon first
+    chosen = plan.top3_index[plan.best]
+    assert chosen in checked and plan.feasible[chosen] and not plan.force_closure[chosen]
+
+
+def test_verify_feasible_plans_where_no_mode_has_force_closure(mug_view, monkeypatch):
+    """With no force closure anywhere the planner raises NoGraspError; with verify_feasible a feasible
+    candidate the verifier passes is planned instead."""
+    obj, obs = mug_view
+    args = (obs.depth, obs.K, obs.T_world_camera, obs.segmentation == 1)
+    real = P._candidates_fn
+
+    def without_closure(*a):
+        run = real(*a)
+        return lambda *x: (lambda c: c._replace(force_closure=jnp.zeros_like(c.force_closure)))(run(*x))
+
+    monkeypatch.setattr(P, "_candidates_fn", without_closure)
+    config = PlannerConfig(num_candidates=CONFIG.num_candidates, stomp=CONFIG.stomp, verify_modes=2)
+    with pytest.raises(NoGraspError, match="no force-closure candidate"):
+        plan_grasp(*args, mu=obj.mu, config=config, seed=0, verifier=lambda a: np.ones(len(a), bool))
+    wide = PlannerConfig(num_candidates=CONFIG.num_candidates, stomp=CONFIG.stomp, verify_modes=2,
+                         verify_feasible=True)
+    calls = []
+    plan = plan_grasp(*args, mu=obj.mu, config=wide, seed=0,
+                      verifier=lambda a: calls.append(np.array(a)) or np.ones(len(a), bool))
+    assert len(calls) == 1 and plan.verified.all() and not plan.force_closure.any()
+    chosen = plan.top3_index[plan.best]
+    assert plan.feasible[chosen] and chosen in _rows_of(plan, calls[0])
+
+
 def test_check_order_puts_a_best_first_then_collision_free_by_cost_each_row_once():
     from edgs_jax.dgr import Motions, check_order
 
