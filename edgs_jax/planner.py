@@ -593,18 +593,18 @@ def plan_grasp(
         """The force-closure candidates' indices (or pool's, (N,) bool), ranked: by epsilon, reachable only
         (the lift too), those whose arm comes near a neighbour last (among the best ARM_CHECKED; padded: a
         fixed shape)."""
-        fc = np.asarray(mode.batch.force_closure) if pool is None else pool
+        what = "force-closure" if pool is None else "pooled"
+        pool = np.asarray(mode.batch.force_closure) if pool is None else pool
         epsilon = np.asarray(mode.batch.epsilon, dtype=float)
         reach = np.asarray(_reachable(mode.batch.action, jnp.asarray(T_world_base, f32), config.pregrasp_distance))
         if config.lift > 0:
-            reach = reach & lift_reachable(np.asarray(mode.batch.action), np.flatnonzero(fc & reach), q_current,
+            reach = reach & lift_reachable(np.asarray(mode.batch.action), np.flatnonzero(pool & reach), q_current,
                                            T_world_base, config)
-        order = np.argsort(-np.where(fc, epsilon, -np.inf), kind="stable")[: int(fc.sum())]
+        order = np.argsort(-np.where(pool, epsilon, -np.inf), kind="stable")[: int(pool.sum())]
         order = order[reach[order]]
         if len(order) == 0:
             raise UnreachableError(
-                f"none of the {int(fc.sum())} {'force-closure' if pool is None else 'pooled'} candidates is "
-                f"reachable by the UR5 "
+                f"none of the {int(pool.sum())} {what} candidates is reachable by the UR5 "
                 f"({'grasp, pre-grasp and lift' if config.lift > 0 else 'grasp and pre-grasp'}) from its base at "
                 f"{np.round(T_world_base[:3, 3], 3).tolist()} (target centre {np.round(target.center, 3).tolist()})")
         head = order[:ARM_CHECKED]
@@ -690,7 +690,7 @@ def plan_grasp(
     def feasible_choice():
         """((mode, order, verdicts), motion stage) of the first sampled mode whose best feasible candidates
         outside force closure hold one that passes the verifier (and the path check), or None."""
-        for other in list(sampled):
+        for other in sampled:
             pool = np.asarray(other.batch.feasible) & ~np.asarray(other.batch.force_closure)
             if not pool.any():
                 continue
