@@ -750,7 +750,7 @@ def plan_grasp(
             # Every verified motion failed the path check: the later modes with verified candidates, in turn;
             # if none of theirs passes either, the first stays.
             first = (choice, staged)
-            while not (staged[3] == 1).any():
+            while not passed_checks(choice, staged):
                 choice = next_verified()
                 clock.lap("ranking")
                 if choice is None:

@@ -214,7 +214,8 @@ def parser(doc: str, quick_help: str) -> argparse.ArgumentParser:
 
 def planner_config(args: argparse.Namespace) -> PlannerConfig:
     """The planner settings of an experiment's parsed options: 512 candidates for --quick, else the defaults;
-    --verify-modes, --require-verified, --refine-steps, --table-guard and --crowd-radius as given
+    --verify-modes, --verify-feasible, --require-verified, --refine-steps, --table-guard and --crowd-radius
+    as given
     (``PlannerConfig`` refuses verify_modes below 1, a negative crowd radius)."""
     return PlannerConfig(num_candidates=512 if args.quick else PlannerConfig.num_candidates,
                          verify_modes=args.verify_modes, verify_feasible=args.verify_feasible,
@@ -226,6 +227,6 @@ def planner_config(args: argparse.Namespace) -> PlannerConfig:
 def settings(args: argparse.Namespace) -> dict:
     """The options a results file records (seed, size and planner settings)."""
     return {"seed": args.seed, "quick": args.quick, "verify": args.verify, "verify_modes": args.verify_modes,
-            "verify_feasible": args.verify_feasible, "require_verified": args.require_verified, "refine_steps": args.refine_steps,
-            "table_guard": args.table_guard, "crowd_radius": args.crowd_radius}
+            "verify_feasible": args.verify_feasible, "require_verified": args.require_verified,
+            "refine_steps": args.refine_steps, "table_guard": args.table_guard, "crowd_radius": args.crowd_radius}
 
