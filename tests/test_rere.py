@@ -162,6 +162,53 @@ def test_a_sliver_seen_past_an_edge_is_its_own_object(monkeypatch):
     assert len(joined) == 2 and any(s.mask[sliver].all() and s.mask[obs.gt_mask(3)].any() for s in joined)
 
 
+def test_an_occluded_outline_is_measured():
+    """``occluded_share``: the share of a mask's outline beside something nearer the camera, or on the image border."""
+    from edgs_jax.rere.features import OCCLUSION_STEP, occluded_share
+
+    depth = np.full((40, 40), 1.0, np.float32)
+    mask = np.zeros((40, 40), bool)
+    mask[10:30, 10:30] = True
+    assert occluded_share(depth, mask) == 0.0  # the table behind it is farther: nothing hides it
+    depth[:, 30:] = 1.0 - 2 * OCCLUSION_STEP  # something nearer along its right side
+    outline = mask & ~np.pad(mask[1:-1, 1:-1] & mask[:-2, 1:-1] & mask[2:, 1:-1] & mask[1:-1, :-2]
+                             & mask[1:-1, 2:], 1)
+    right = outline & (np.arange(40) >= 28)[None, :]  # outline pixels within two of the nearer column
+    assert occluded_share(depth, mask) == pytest.approx(right.sum() / outline.sum())
+    depth[:, 30:] = 1.0 - 0.5 * OCCLUSION_STEP  # the same surface, a little nearer: not an occluder
+    assert occluded_share(depth, mask) == 0.0
+    cut = np.zeros((40, 40), bool)
+    cut[:10, :10] = True  # runs along the image's top and left borders
+    assert occluded_share(np.ones((40, 40), np.float32), cut) == pytest.approx(19 / 36)
+
+
+def test_a_sliver_is_asked_about_as_what_it_may_be(monkeypatch):
+    """Scene 137's sliver of a second plum past the cleanser bottle: by its visible size alone it is a
+    strawberry (0.99), so "the plum" went to the whole plum without a question. Its outline is mostly hidden
+    by the bottle, so its sizes are lower bounds: it may be a plum, and RERE asks which plum. With the rule
+    off (monkeypatched) it reads as a strawberry again."""
+    from edgs_jax.rere import attributes
+
+    placements = (S.ObjectPlacement("plum", (-0.048, -0.244, 0.024), (0.9709, 0.1111, -0.0651, 0.2019)),
+                  S.ObjectPlacement("plum", (0.157, 0.161, 0.024), (0.9910, 0.0922, -0.0899, -0.0374)),
+                  S.ObjectPlacement("cleanser_bottle", (0.048, 0.151, 0.102), (0.0032, 0.0, 0.0, 1.0), "purple"))
+    obs = S.render_observation(S.Scene(objects=placements))
+    sliver = obs.gt_mask(2)
+    model = calibrate(names=("plum", "strawberry", "cleanser_bottle", "mug"), views=2)
+    masks = GeometricSegmenter().segment(obs)
+    segs = describe_segments(obs, masks, model)
+    part = max(segs, key=lambda s: iou(s.mask, sliver))
+    assert part.features.occluded >= attributes.OCCLUDED_SHARE
+    assert part.instance_probs["plum"] > part.instance_probs["strawberry"]
+    result = enrich("can you pick up the plum", obs, model=model, segments=segs)
+    assert result.status == "ambiguous" and part.index in result.choices and result.segment is None
+    assert result.question.count("plum") == 2 and "strawberry" not in result.question
+    monkeypatch.setattr(attributes, "OCCLUDED_SHARE", np.inf)
+    literal = describe_segments(obs, masks, model)
+    assert max(literal, key=lambda s: iou(s.mask, sliver)).instance == "strawberry"
+    assert enrich("can you pick up the plum", obs, model=model, segments=literal).status == "unique"
+
+
 def test_describe_segments_rejects_bad_masks(world, model):
     obs, _ = world
     with pytest.raises(InputError, match="empty"):

@@ -5,7 +5,18 @@
   ``GEOMETRY_SCALE`` as the tolerance per feature), plus the colour for
   fruit and vegetables only (``COLOR_DIAGNOSTIC``: produce has its natural
   colour; manufactured things come in any colour, so colour never votes
-  for their identity). Probabilities ``p ~ exp(-d^2 / 2)``.
+  for their identity). Probabilities ``p ~ exp(-d^2 / 2)``. A segment
+  whose outline is hidden by something nearer for at least
+  ``OCCLUDED_SHARE`` of its length (``features.occluded_share``) may also
+  be the visible part of a larger object: for each object the distance is
+  the smaller of the whole-view one and one where the sizes (top height,
+  footprint sides) count only where they exceed the object's, plus
+  ``OCCLUSION_COST`` (the prior odds of a part against a whole). Only fruit
+  and vegetables are read so: their colour is evidence of identity that a
+  part keeps; a manufactured thing's part shows nothing that tells which
+  (read so, any small hidden piece could be any tall bottle). A sliver of
+  a plum past a bottle's edge, strawberry-sized and plum-coloured, then
+  reads as a plum, not a strawberry.
 - Colour name: nearest calibrated swatch (several per colour: a box, a
   sphere, a thin-walled cup) in (chromaticity, brightness),
   chromaticity with tolerance ``CHROMA_SCALE``, brightness with
@@ -50,6 +61,9 @@ JOIN_GAIN = 2.0
 JOIN_GAP_SHARE = 0.5  # two pieces of one object lie closer in 3-D than this share of the union's longest extent
 BRIDGE_HEIGHT = 0.005  # m: a gap pixel "stands on the table" this high above it
 JOIN_CHROMA = 0.06  # parts of one colour: same colour name, or chromaticity within this L1 distance
+OCCLUDED_SHARE = 0.3  # of the outline hidden: the measured sizes may be lower bounds
+OCCLUSION_COST = 30.0  # squared scaled distance added where a segment is read as a part of an object
+_SIZES = np.array([True, True, True, False, False, False, False])  # of the geometry vector
 LATERAL_SPLIT = 0.08  # m
 FRONT_SPLIT, BACK_SPLIT = -0.06, 0.10  # m
 
@@ -109,10 +123,17 @@ def _softmax(neg_half_d2: np.ndarray) -> np.ndarray:
     return z / z.sum()
 
 
-def instance_distances(model: PerceptionModel, f: SegmentFeatures) -> np.ndarray:
-    """(k,) squared scaled distance of ``f`` to the nearest calibration view of each object name."""
-    d2 = (((f.geometry_vector() - model.view_vectors) / GEOMETRY_SCALE) ** 2).sum(axis=1)  # (v,)
+def instance_distances(model: PerceptionModel, f: SegmentFeatures, parts: bool = True) -> np.ndarray:
+    """(k,) squared scaled distance of ``f`` to the nearest calibration view of each object name.
+
+    parts: an occluded segment may be read as the visible part of an object (see the module docstring).
+    """
+    diff = f.geometry_vector() - model.view_vectors  # (v, 7)
+    d2 = ((diff / GEOMETRY_SCALE) ** 2).sum(axis=1)  # (v,)
     produce = np.array([model.entries[k].category in COLOR_DIAGNOSTIC for k in model.view_labels])
+    if parts and f.occluded >= OCCLUDED_SHARE:
+        part = ((np.where(_SIZES & (diff < 0), 0.0, diff) / GEOMETRY_SCALE) ** 2).sum(axis=1)
+        d2 = np.where(produce, np.minimum(d2, part + OCCLUSION_COST), d2)
     d2 = d2 + produce * (((f.lab[1:] - model.view_lab[:, 1:]) / PRODUCE_COLOR_SCALE) ** 2).sum(axis=1)
     best = np.full(len(model.names), np.inf)
     np.minimum.at(best, model.view_labels, d2)
@@ -178,7 +199,7 @@ def join_parts(frame: FrameCache, masks: list, model: PerceptionModel) -> list:
     """
     masks = [np.asarray(m, dtype=bool) for m in masks]
     feats = [segment_features(frame, m) for m in masks]
-    fits = [instance_distances(model, f).min() for f in feats]
+    fits = [instance_distances(model, f, parts=False).min() for f in feats]
     colors = [max(color_probabilities(model, f).items(), key=lambda kv: kv[1])[0] for f in feats]
 
     def seen(mask):
@@ -197,7 +218,7 @@ def join_parts(frame: FrameCache, masks: list, model: PerceptionModel) -> list:
                     continue
                 union = masks[i] | masks[j]
                 f = segment_features(frame, union)
-                fit = instance_distances(model, f).min()
+                fit = instance_distances(model, f, parts=False).min()
                 if (fit <= JOIN_FIT and fit + JOIN_GAIN < fits[i] + fits[j]
                         and least_distance(seen(masks[i]), seen(masks[j])) < JOIN_GAP_SHARE * max(f.extents)):
                     masks[i], feats[i], fits[i] = union, f, fit

@@ -13,6 +13,8 @@ T_orig.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from edgs_jax.rere import lexicon as lx
@@ -141,7 +143,8 @@ def question(status: str, q: Query, attrs, choices, entries, weights: Weights = 
     if not attrs:
         return "I can't see any objects on the table. Could you put the object there?"
     if status == "ambiguous" and len(choices) >= 2:
-        options = [describe(attrs[i], [attrs[j] for j in choices if j != i], entries, weights=weights) for i in choices]
+        named = [as_asked(attrs[i], q) for i in choices]
+        options = [describe(a, [b for b in named if b is not a], entries, weights=weights) for a in named]
         return f"Which one do you mean: {_or(options)}?"
     if status == "contradiction" and choices:
         return f"Do you mean {describe(attrs[choices[0]], [a for a in attrs if a.index != choices[0]], entries)}?"
@@ -149,6 +152,19 @@ def question(status: str, q: Query, attrs, choices, entries, weights: Weights = 
     nearest = [i for i in np.argsort([-_similarity(a, q) for a in attrs])[:3]]
     seen = [describe(attrs[i], [a for a in attrs if a.index != i], entries, weights=weights) for i in nearest]
     return f"I can't find {asked} on the table. I can see {_or(seen, 'and')}. Which one do you mean?"
+
+
+def as_asked(a: SegmentAttributes, q: Query) -> SegmentAttributes:
+    """``a`` named as the object the request asked for when it may be one but looks more like another
+    (a sliver of a plum seen past a bottle reads as a bottle): a question offers what was asked for."""
+    if not q.objects or a.instance in q.objects:
+        return a
+    name = max(q.objects, key=lambda n: a.instance_probs.get(n, 0.0) * q.objects[n])
+    if a.instance_probs.get(name, 0.0) <= 0.0:
+        return a
+    probs = dict(a.instance_probs)
+    probs[name], probs[a.instance] = probs[a.instance], probs[name]  # the asked-for name on top
+    return dataclasses.replace(a, instance_probs=probs)
 
 
 def _similarity(a: SegmentAttributes, q: Query) -> float:

@@ -22,6 +22,11 @@ the segment's mask and the table plane); no ground truth. Lengths in metres.
 - ``brightness``: 90th percentile of max(r, g, b) / 255 (tells white, grey
   and black apart, which share one chromaticity).
 - ``gloss``: share of near-white, near-saturated pixels (specular highlights).
+- ``occluded``: share of the mask's outline where the object may go on out
+  of sight: a pixel outside the mask within ``OCCLUSION_PX`` lies nearer the
+  camera by more than ``OCCLUSION_STEP`` (something in front), or the
+  outline runs along the image border. Where it is large the measured
+  sizes are lower bounds (a sliver of a plum past a bottle's edge).
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ from edgs_jax.perception.cloud import check_mask, cloud_with_normals
 from edgs_jax.perception.plane import TABLE_PLANE, Plane
 
 MIN_SEGMENT_PIXELS = 20
+OCCLUSION_STEP = 0.015  # m nearer the camera: an occluder, not the same surface
+OCCLUSION_PX = 2  # image radius searched for an occluder beside an outline pixel
 _FLAT_COS = np.cos(np.deg2rad(18.0))
 
 
@@ -59,6 +66,7 @@ class SegmentFeatures:
     chroma: np.ndarray  # (3,)
     brightness: float
     gloss: float
+    occluded: float = 0.0
 
     def geometry_vector(self) -> np.ndarray:
         """(7,) [log top height, log major, log minor, fill, mean height, flat share, upper share]."""
@@ -126,6 +134,20 @@ def _robust_lab(lab_pixels: np.ndarray) -> np.ndarray:
     return np.median(lab_pixels[sel] if sel.sum() >= 3 else lab_pixels, axis=0)
 
 
+def occluded_share(depth: np.ndarray, mask: np.ndarray) -> float:
+    """Share of the outline of ``mask`` (H, W) bool that something nearer in ``depth`` (H, W) metres, or the
+    image border, may hide the object behind (see the module docstring)."""
+    outline = mask & ~ndimage.binary_erosion(mask)
+    if not outline.any():
+        return 0.0
+    outside = np.where(~mask & (depth > 0), depth, np.inf)
+    nearest = ndimage.minimum_filter(outside, size=2 * OCCLUSION_PX + 1, mode="constant", cval=np.inf)
+    hidden = outline & (nearest < depth - OCCLUSION_STEP)
+    border = np.zeros_like(mask)
+    border[[0, -1], :] = border[:, [0, -1]] = True
+    return float(np.mean((hidden | border)[outline]))
+
+
 def segment_features(frame: FrameCache, mask) -> SegmentFeatures:
     """Features of the segment ``mask`` (H, W) bool in the frame; InputError if it has too little depth."""
     mask = check_mask(mask, frame.obs.shape)
@@ -149,4 +171,4 @@ def segment_features(frame: FrameCache, mask) -> SegmentFeatures:
         extents=extents, major_axis=_unit((basis @ major)[:2]), fill=fill,
         mean_height=float(np.clip(np.mean(h) / max(top, 1e-3), 0, 1)),
         flat_share=float(np.mean(normals @ n > _FLAT_COS)), upper_share=float(np.mean(h > 0.8 * top)), lab=lab,
-        chroma=chroma, brightness=brightness, gloss=gloss)
+        chroma=chroma, brightness=brightness, gloss=gloss, occluded=occluded_share(frame.obs.depth, mask))
