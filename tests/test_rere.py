@@ -337,6 +337,27 @@ def _synthetic_frame():
     return obs, segs
 
 
+def test_a_single_candidate_in_an_unlikely_colour_is_asked_about():
+    """"The grey mug" where the only mug looks black (grey 0.15, under ``align.COLOR_CONFIRM``): a question
+    naming what is there, no target; with grey at 0.3 the mug is taken, and "the black mug" always."""
+    import dataclasses
+
+    from edgs_jax.rere.align import COLOR_CONFIRM
+
+    obs, segs = _synthetic_frame()
+    rules = RuleEnricher(lx.default_entries())
+    for p_grey, status in ((COLOR_CONFIRM * 0.75, "contradiction"), (COLOR_CONFIRM * 1.5, "unique")):
+        mug = dataclasses.replace(segs[0], color_probs={"black": 1.0 - p_grey, "grey": p_grey})
+        scene = [mug, dataclasses.replace(segs[1], instance_probs={"banana": 1.0}, color_probs={"yellow": 1.0})]
+        e = rules.enrich("i want the grey mug", obs, scene)
+        assert e.status == status
+        if status == "contradiction":
+            assert e.segment is None and e.question == "Do you mean the black mug?"
+        else:
+            assert e.segment == 0 and e.question is None
+        assert rules.enrich("i want the black mug", obs, scene).segment == 0
+
+
 def _replay(pair):
     calls = []
 

@@ -17,7 +17,10 @@ A comparative picks the extreme candidate only when it leads the next by
 ``POSITION_MARGIN`` metres (sizes: by ``SIZE_MARGIN`` relative); otherwise
 the tied candidates stay. One candidate left: "unique"; several:
 "ambiguous"; none: "unmatched"; a single candidate that a position word
-contradicts ("left" for an object clearly on the right): "contradiction".
+contradicts ("left" for an object clearly on the right), or whose
+probability of the colour asked for is under ``COLOR_CONFIRM`` ("the grey
+mug" where the only mug looks black): "contradiction" (a question, not a
+grasp).
 Positions follow ``attributes``: seen from the robot / user, left = +y,
 front = -x.
 """
@@ -35,6 +38,7 @@ MATCH_THRESHOLD = 0.25
 CANDIDATE_RATIO = 0.2
 POSITION_MARGIN = 0.04  # m
 SIZE_MARGIN = 0.2  # relative
+COLOR_CONFIRM = 0.2  # a single candidate this unlikely in the colour asked for is asked about, not taken
 _FLOOR = 1e-3
 
 
@@ -196,5 +200,9 @@ def align(q: Query, attrs: list[SegmentAttributes], entries_by_name: dict, weigh
         return Alignment("unmatched", scores, dims, tuple(cands), reference=ref, reference_alignment=ref_alignment,
                          notes=tuple(notes))
     status = "unique" if len(narrowed) == 1 else "ambiguous"
+    if status == "unique" and "color" in dims and dims["color"][narrowed[0]] < COLOR_CONFIRM:
+        # the one object that may fit looks another colour ("the grey mug", a black one): ask, do not take it
+        return Alignment("contradiction", scores, dims, tuple(narrowed), reference=ref,
+                         reference_alignment=ref_alignment, notes=(*notes, "colour"))
     return Alignment(status, scores, dims, tuple(narrowed), narrowed[0] if status == "unique" else None, ref,
                      ref_alignment, tuple(notes))

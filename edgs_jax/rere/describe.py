@@ -147,7 +147,10 @@ def question(status: str, q: Query, attrs, choices, entries, weights: Weights = 
         options = [describe(a, [b for b in named if b is not a], entries, weights=weights) for a in named]
         return f"Which one do you mean: {_or(options)}?"
     if status == "contradiction" and choices:
-        return f"Do you mean {describe(attrs[choices[0]], [a for a in attrs if a.index != choices[0]], entries)}?"
+        target = attrs[choices[0]]  # named with the colour it shows: what was said did not fit it
+        words = {**distinguishing(target, [a for a in attrs if a.index != target.index], ALL_DIMS, weights),
+                 "color": target.color}
+        return f"Do you mean {phrase(target, words, entries)}?"
     asked = f"'{' '.join(q.unknown)}'" if q.unknown and q.objects is None else f"'{q.text.strip()}'"
     nearest = [i for i in np.argsort([-_similarity(a, q) for a in attrs])[:3]]
     seen = [describe(attrs[i], [a for a in attrs if a.index != i], entries, weights=weights) for i in nearest]
