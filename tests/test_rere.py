@@ -35,6 +35,10 @@ FIXTURES = Path(__file__).parent / "fixtures"
 SUBSET = ("mug", "glass", "banana", "apple", "soda_can", "sponge", "water_bottle", "bowl")
 MASK_IOU = 0.8  # the geometric segmenter's mask of the target vs ground truth
 SLIVER_OWN, SLIVER_IOU = 0.95, 0.9  # an occluded sliver's segment: share of it on the sliver, IoU
+# scene 137 of the grounding experiment, its plums and bottle: the second plum shows a sliver past the bottle
+SLIVER_SCENE = (S.ObjectPlacement("plum", (-0.048, -0.244, 0.024), (0.9709, 0.1111, -0.0651, 0.2019)),
+                S.ObjectPlacement("plum", (0.157, 0.161, 0.024), (0.9910, 0.0922, -0.0899, -0.0374)),
+                S.ObjectPlacement("cleanser_bottle", (0.048, 0.151, 0.102), (0.0032, 0.0, 0.0, 1.0), "purple"))
 
 # name, colour, (x, y): red mug on the left, blue mug on the right, banana in front, glass at the back.
 LAYOUT = (("mug", "red", (0.0, 0.18)), ("mug", "blue", (0.05, -0.15)), ("banana", None, (-0.12, 0.0)),
@@ -142,10 +146,7 @@ def test_a_sliver_seen_past_an_edge_is_its_own_object(monkeypatch):
     the gap, the sliver disappears into the bottle's segment."""
     from edgs_jax.rere import attributes
 
-    placements = (S.ObjectPlacement("plum", (-0.048, -0.244, 0.024), (0.9709, 0.1111, -0.0651, 0.2019)),
-                  S.ObjectPlacement("plum", (0.157, 0.161, 0.024), (0.9910, 0.0922, -0.0899, -0.0374)),
-                  S.ObjectPlacement("cleanser_bottle", (0.048, 0.151, 0.102), (0.0032, 0.0, 0.0, 1.0), "purple"))
-    obs = S.render_observation(S.Scene(objects=placements))
+    obs = S.render_observation(S.Scene(objects=SLIVER_SCENE))
     sliver = obs.gt_mask(2)
     assert 30 < sliver.sum() < 200  # the premise: only a sliver of the second plum shows
     masks = GeometricSegmenter().segment(obs)
@@ -189,10 +190,7 @@ def test_a_sliver_is_asked_about_as_what_it_may_be(monkeypatch):
     off (monkeypatched) it reads as a strawberry again."""
     from edgs_jax.rere import attributes
 
-    placements = (S.ObjectPlacement("plum", (-0.048, -0.244, 0.024), (0.9709, 0.1111, -0.0651, 0.2019)),
-                  S.ObjectPlacement("plum", (0.157, 0.161, 0.024), (0.9910, 0.0922, -0.0899, -0.0374)),
-                  S.ObjectPlacement("cleanser_bottle", (0.048, 0.151, 0.102), (0.0032, 0.0, 0.0, 1.0), "purple"))
-    obs = S.render_observation(S.Scene(objects=placements))
+    obs = S.render_observation(S.Scene(objects=SLIVER_SCENE))
     sliver = obs.gt_mask(2)
     model = calibrate(names=("plum", "strawberry", "cleanser_bottle", "mug"), views=2)
     masks = GeometricSegmenter().segment(obs)
