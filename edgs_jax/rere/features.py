@@ -136,15 +136,23 @@ def _robust_lab(lab_pixels: np.ndarray) -> np.ndarray:
 
 def occluded_share(depth: np.ndarray, mask: np.ndarray) -> float:
     """Share of the outline of ``mask`` (H, W) bool that something nearer in ``depth`` (H, W) metres, or the
-    image border, may hide the object behind (see the module docstring)."""
-    outline = mask & ~ndimage.binary_erosion(mask)
-    if not outline.any():
+    image border, may hide the object behind (see the module docstring). Works on the mask's bounding box
+    grown by the search radius (the same result as on the whole frame)."""
+    rows, cols = np.nonzero(mask)
+    if rows.size == 0:
         return 0.0
-    outside = np.where(~mask & (depth > 0), depth, np.inf)
+    grow = OCCLUSION_PX + 1
+    h, w = mask.shape
+    r0, r1 = max(rows.min() - grow, 0), min(rows.max() + grow + 1, h)
+    c0, c1 = max(cols.min() - grow, 0), min(cols.max() + grow + 1, w)
+    m, d = mask[r0:r1, c0:c1], depth[r0:r1, c0:c1]
+    outline = m & ~ndimage.binary_erosion(m)  # outside the image counts as outside the mask
+    outside = np.where(~m & (d > 0), d, np.inf)
     nearest = ndimage.minimum_filter(outside, size=2 * OCCLUSION_PX + 1, mode="constant", cval=np.inf)
-    hidden = outline & (nearest < depth - OCCLUSION_STEP)
-    border = np.zeros_like(mask)
-    border[[0, -1], :] = border[:, [0, -1]] = True
+    hidden = outline & (nearest < d - OCCLUSION_STEP)
+    border = np.zeros_like(m)
+    border[[0, -1], :] |= np.array([r0 == 0, r1 == h])[:, None]
+    border[:, [0, -1]] |= np.array([c0 == 0, c1 == w])[None, :]
     return float(np.mean((hidden | border)[outline]))
 
 
