@@ -49,7 +49,7 @@ from edgs_jax.perception.camera import Observation
 from edgs_jax.perception.cloud import least_distance
 from edgs_jax.perception.plane import TABLE_PLANE, Plane
 from edgs_jax.rere.calibrate import PerceptionModel
-from edgs_jax.rere.features import FrameCache, SegmentFeatures, segment_features
+from edgs_jax.rere.features import GEOMETRY_SIZES, FrameCache, SegmentFeatures, segment_features
 
 GEOMETRY_SCALE = np.array([0.10, 0.14, 0.14, 0.10, 0.10, 0.15, 0.12])
 COLOR_DIAGNOSTIC = ("fruit", "vegetable")
@@ -63,7 +63,6 @@ BRIDGE_HEIGHT = 0.005  # m: a gap pixel "stands on the table" this high above it
 JOIN_CHROMA = 0.06  # parts of one colour: same colour name, or chromaticity within this L1 distance
 OCCLUDED_SHARE = 0.3  # of the outline hidden: the measured sizes may be lower bounds
 OCCLUSION_COST = 30.0  # squared scaled distance added where a segment is read as a part of an object
-_SIZES = np.array([True, True, True, False, False, False, False])  # of the geometry vector
 LATERAL_SPLIT = 0.08  # m
 FRONT_SPLIT, BACK_SPLIT = -0.06, 0.10  # m
 
@@ -132,7 +131,7 @@ def instance_distances(model: PerceptionModel, f: SegmentFeatures, parts: bool =
     d2 = ((diff / GEOMETRY_SCALE) ** 2).sum(axis=1)  # (v,)
     produce = np.array([model.entries[k].category in COLOR_DIAGNOSTIC for k in model.view_labels])
     if parts and f.occluded >= OCCLUDED_SHARE:
-        part = ((np.where(_SIZES & (diff < 0), 0.0, diff) / GEOMETRY_SCALE) ** 2).sum(axis=1)
+        part = ((np.where(GEOMETRY_SIZES & (diff < 0), 0.0, diff) / GEOMETRY_SCALE) ** 2).sum(axis=1)
         d2 = np.where(produce, np.minimum(d2, part + OCCLUSION_COST), d2)
     d2 = d2 + produce * (((f.lab[1:] - model.view_lab[:, 1:]) / PRODUCE_COLOR_SCALE) ** 2).sum(axis=1)
     best = np.full(len(model.names), np.inf)

@@ -47,6 +47,7 @@ MIN_SEGMENT_PIXELS = 20
 OCCLUSION_STEP = 0.015  # m nearer the camera: an occluder, not the same surface
 OCCLUSION_PX = 2  # image radius searched for an occluder beside an outline pixel
 _FLAT_COS = np.cos(np.deg2rad(18.0))
+GEOMETRY_SIZES = np.array([True, True, True, False, False, False, False])  # the sizes in geometry_vector
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,8 @@ class SegmentFeatures:
     occluded: float = 0.0
 
     def geometry_vector(self) -> np.ndarray:
-        """(7,) [log top height, log major, log minor, fill, mean height, flat share, upper share]."""
+        """(7,) [log top height, log major, log minor, fill, mean height, flat share, upper share]
+        (``GEOMETRY_SIZES`` marks the sizes)."""
         return np.array([np.log(max(self.top_height, 1e-3)), np.log(max(self.extents[0], 1e-3)),
                          np.log(max(self.extents[1], 1e-3)), self.fill, self.mean_height, self.flat_share,
                          self.upper_share])
