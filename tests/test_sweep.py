@@ -112,7 +112,8 @@ def test_rows_reproduce_their_verdicts_and_lie_in_the_files_frame(reference, box
         simulated = [i for i, (o, v) in enumerate(zip(rows["object"], rows["verified"])) if o == name and v is not None]
         for i in simulated[:2]:
             again = verify_candidates(np.asarray(rows["action"][i]), model,
-                                      (rows["object_pos"][i], rows["object_quat"][i]), backend="c", nthread=1)
+                                      (rows["object_pos"][i], rows["object_quat"][i]), backend="c", nthread=1,
+                                      stop=SweepConfig().verify_stop)
             assert bool(again.success[0]) == rows["verified"][i]
             assert np.allclose(again.translation[0], rows["pull_translation"][i], atol=VERDICT_TOLERANCE,
                                equal_nan=True)

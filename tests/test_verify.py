@@ -181,6 +181,60 @@ def test_hand_schedule_opens_and_squeezes_the_bending_dofs():
     np.testing.assert_allclose(steps, np.stack([pre[0], grasp[0], squeeze[0]]))
 
 
+# Five sweep candidates on the soda can (object frame, object at the origin): two hold, two fail by translation in
+# some directions only (one of them turns past 15 degrees before it moves 5 cm), one fails by rotation.
+SODA_CAN_CANDIDATES = np.array([
+    [-0.09234483540058136, 0.12475010752677917, -0.039048850536346436, 1.0811693668365479, 0.2803119719028473,
+     0.10910723358392715, 0.29891306161880493, 0.20516306161880493, 0.11005435138940811, 0.10597826540470123,
+     0.41576087474823, 0.9433833360671997],
+    [-0.015838827937841415, -0.13317103683948517, 0.09390103816986084, -2.0363385677337646, -0.12443136423826218,
+     0.319681853055954, 0.44021740555763245, 0.3804347813129425, 0.32472825050354004, 0.28125, 0.20108696818351746,
+     0.9451212286949158],
+    [0.012508021667599678, 0.11797062307596207, -0.053420066833496094, 0.6884813904762268, 0.023248743265867233,
+     -0.9452213644981384, 0.4211956858634949, 0.30570656061172485, 0.395380437374115, 0.5176630616188049,
+     0.44972825050354004, 0.8919640779495239],
+    [-0.04247521236538887, -0.0985812395811081, -0.09335678815841675, -0.04736015200614929, 0.48090875148773193,
+     1.498663306236267, 0.4076087176799774, 0.1616847813129425, 0.10597826540470123, 0.22146740555763245,
+     0.64673912525177, 0.6036729216575623],
+    [0.06796500086784363, 0.08158586919307709, 0.10596680641174316, 0.5301988124847412, -2.8221781253814697,
+     0.6904975175857544, 0.55298912525177, 0.2554347813129425, 0.0937500074505806, 0.09239131212234497,
+     0.10597826540470123, 0.8658207058906555],
+])
+
+
+def test_stopping_a_candidate_at_its_first_broken_check_keeps_every_verdict():
+    """stop="candidate" (the sweep's) against the reference stop="direction" on a fixed batch."""
+    soda = objects.get("soda_can")
+    ref = verify_candidates(SODA_CAN_CANDIDATES, soda, np.eye(4), backend="c", nthread=1)
+    fast = verify_candidates(SODA_CAN_CANDIDATES, soda, np.eye(4), backend="c", nthread=1, stop="candidate")
+    assert fast.stop == "candidate" and ref.stop == "direction"
+    assert ref.success.any() and not ref.success.all()  # the batch holds both outcomes
+    np.testing.assert_array_equal(fast.success, ref.success)
+    np.testing.assert_array_equal(fast.penetration, ref.penetration)
+    held = ref.success
+    np.testing.assert_array_equal(fast.translation[held], ref.translation[held])  # same physics, run to the end
+    np.testing.assert_array_equal(fast.rotation[held], ref.rotation[held])
+    # A failing candidate's pulls stop early: no maximum grows, the directions that broke first keep the
+    # reference's figures, and some direction of the batch is cut short.
+    failed = ~held
+    assert np.all(fast.translation[failed] <= ref.translation[failed])
+    assert np.all(fast.rotation[failed] <= ref.rotation[failed])
+    s = ref.settings
+    broken = (fast.translation >= s.max_translation) | (fast.rotation >= s.max_rotation)
+    assert broken[failed].any(axis=1).all()
+    np.testing.assert_array_equal(fast.translation[broken], ref.translation[broken])
+    assert np.any(fast.translation[failed] < ref.translation[failed])
+    # The cause is read where the candidate stopped: a grasp that turned too far before it moved too far is ROTATION.
+    changed = fast.cause != ref.cause
+    assert np.all(ref.cause[changed] == FailureCause.TRANSLATION)
+    assert np.all(fast.cause[changed] == FailureCause.ROTATION)
+
+
+def test_stop_must_be_known(can, grasps):
+    with pytest.raises(InputError, match="stop"):
+        verify_candidates(grasps, can, np.eye(4), stop="object")
+
+
 @pytest.mark.parametrize("bad, match", [
     (np.zeros((2, 11)), "shape"),
     (np.full((1, 12), np.nan), "not finite"),

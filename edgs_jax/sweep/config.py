@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from edgs_jax.errors import InputError
-from edgs_jax.verify.protocol import ProtocolSettings
+from edgs_jax.verify.protocol import STOPS, ProtocolSettings
 
 VERIFY_CHOICES = ("pull", "none")
 SAMPLES_PER_NOMINAL = 4  # wrist poses per sampled nominal pose: D, a perturbation, and both flipped
@@ -30,8 +30,11 @@ class SweepConfig:
     grasps: candidates per object. chunk: candidates per work unit (a multiple of
     ``SAMPLES_PER_NOMINAL``; one Parquet part each; the batch shape, so one compile).
     seed: sampling seed. verify: "pull" (DexGraspBench's protocol on the force-closure
-    candidates, MuJoCo C) or "none". refine_steps: Adam steps of ``kernels.refine_grasps``
-    on every candidate before it is closed and scored again (0: off); refine_rate: its
+    candidates, MuJoCo C) or "none". verify_stop: what a pull's broken check stops
+    ("candidate": every pull of its candidate, as DexGraspBench; "direction": that pull only,
+    so every direction's figures are complete; the verdicts are the same). refine_steps: Adam
+    steps of ``kernels.refine_grasps`` on every candidate before it is closed and scored again
+    (0: off); refine_rate: its
     learning rate. sigma: (6,) the Gaussian about each nominal pose (3 m, 3 rad,
     ``kernels.sample_wrist_poses``). tilt: rad, the approach's largest tilt from the
     surface normal. field_nodes: the object field's nodes per axis. num_edges,
@@ -44,6 +47,7 @@ class SweepConfig:
     chunk: int = 64
     seed: int = 0
     verify: str = "pull"
+    verify_stop: str = "candidate"
     refine_steps: int = 0
     refine_rate: float = 0.5
     sigma: tuple = (0.005, 0.005, 0.01, 0.1, 0.1, 0.1)
@@ -69,6 +73,8 @@ class SweepConfig:
             raise InputError(f"chunk must be a multiple of {SAMPLES_PER_NOMINAL}, got {self.chunk}")
         if self.verify not in VERIFY_CHOICES:
             raise InputError(f"verify must be one of {VERIFY_CHOICES}, got {self.verify!r}")
+        if self.verify_stop not in STOPS:
+            raise InputError(f"verify_stop must be one of {STOPS}, got {self.verify_stop!r}")
         if isinstance(self.refine_steps, bool) or not isinstance(self.refine_steps, int) or self.refine_steps < 0:
             raise InputError(f"refine_steps must be an integer >= 0 (0: no refinement), got {self.refine_steps!r}")
         if len(self.sigma) != 6 or not all(s >= 0 for s in self.sigma):

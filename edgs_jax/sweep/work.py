@@ -25,7 +25,8 @@ finger closing, wrenches, epsilon and force closure); with
 pre-shape (no approach slide), as the planner's refinement does. With
 ``verify="pull"`` the force-closure candidates are simulated with
 DexGraspBench's protocol (``edgs_jax.verify.verify_candidates``, MuJoCo C,
-one thread per worker); the other rows' verdicts stay null.
+one thread per worker; a broken check stops its candidate's other pulls
+with ``config.verify_stop`` "candidate"); the other rows' verdicts stay null.
 
 Output frame: a mesh file's own frame (``MeshObjectModel.file_origin``) for
 mesh objects, the object frame for built-in ones; ``object_pos`` /
@@ -324,7 +325,7 @@ def _verify(obj, action: np.ndarray, fc: np.ndarray, config: SweepConfig, n: int
     local = action[rows].copy()
     local[:, 2] -= LIFT  # the object frame, object at the origin
     result = verify_candidates(local, obj, np.eye(4), mu=None if config.mu is None else config.mu, backend="c",
-                               settings=config.protocol, nthread=1)
+                               settings=config.protocol, nthread=1, stop=config.verify_stop)
     out["verified"][rows] = result.success.tolist()
     out["verify_cause"][rows] = list(result.causes)
     out["penetration"][rows] = result.penetration

@@ -32,6 +32,7 @@ from edgs_jax.verify.model import (
 )
 from edgs_jax.verify.protocol import (
     DIRECTION_NAMES,
+    STOPS,
     FailureCause,
     ProtocolSettings,
     first_failed_direction,
@@ -51,10 +52,13 @@ class VerifyResult:
     turn of the object over the hold checks of each pull direction (NaN
     where the candidate was not simulated because of penetration; on both
     backends a direction's maxima stop at the first check that breaks a
-    threshold, so its value is the one that broke it). penetration: (N,) m,
+    threshold, so its value is the one that broke it; with ``stop`` "candidate"
+    a failing candidate's other directions stop at that check too).
+    penetration: (N,) m,
     deepest hand-object penetration at the grasp configuration.
     failed_direction: (N,) index of the first direction that broke a
-    threshold (-1: none). seconds: wall time of the call.
+    threshold (-1: none). stop: what a broken check stopped (``STOPS``).
+    seconds: wall time of the call.
     """
 
     success: np.ndarray
@@ -66,6 +70,7 @@ class VerifyResult:
     backend: str
     seconds: float
     settings: ProtocolSettings
+    stop: str = "direction"
 
     @property
     def causes(self) -> tuple[str, ...]:
@@ -106,7 +111,7 @@ def _c_runner(vm: VerifyModel, nthread: int | None) -> CRunner:
     return CRunner(vm, nthread)
 
 
-def _run_c(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread):
+def _run_c(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread, stop):
     """(depth (N,), translation (N, k), rotation (N, k)) on MuJoCo C; penetrating candidates are not simulated."""
     settings, n, k = vm.settings, len(grasp_qpos), len(force_sim)
     depth = penetration_depth(vm, grasp_qpos, mocap_pos, mocap_quat)
@@ -114,23 +119,25 @@ def _run_c(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_si
     sim = np.flatnonzero(depth <= settings.max_penetration)
     if len(sim):
         trans[sim], rot[sim] = _c_runner(vm, nthread).run(start_qpos[sim], mocap_pos[sim], mocap_quat[sim],
-                                                          tuple(s[sim] for s in schedule), settings, force_sim)
+                                                          tuple(s[sim] for s in schedule), settings, force_sim,
+                                                          stop)
     return depth, trans, rot
 
 
-def _run_mjx(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread):
+def _run_mjx(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread, stop):
     """The same on MJX; every candidate is simulated (static shapes), penetrating ones reported as NaN."""
     del nthread
     runner = mjx_runner(vm)
     depth = runner.penetration(grasp_qpos, mocap_pos, mocap_quat)
-    trans, rot = runner.run(start_qpos, mocap_pos, mocap_quat, schedule, vm.settings, force_sim)
+    trans, rot = runner.run(start_qpos, mocap_pos, mocap_quat, schedule, vm.settings, force_sim, stop)
     deep = depth > vm.settings.max_penetration
     trans[deep], rot[deep] = np.nan, np.nan
     return depth, trans, rot
 
 
 def verify_candidates(actions, obj, object_pose, mu: float | None = None, backend: str = "auto",
-                      settings: ProtocolSettings | None = None, nthread: int | None = None) -> VerifyResult:
+                      settings: ProtocolSettings | None = None, nthread: int | None = None,
+                      stop: str = "direction") -> VerifyResult:
     """Simulated grasp success of candidates (DexGraspBench's protocol; see ``protocol.py``).
 
     actions: (N, 12) or (12,) world-frame actions [p (3) m, rotvec (3) rad,
@@ -140,11 +147,15 @@ def verify_candidates(actions, obj, object_pose, mu: float | None = None, backen
     (7,) [x, y, z, qw, qx, qy, qz] or (pos, quat). mu: friction (default
     ``obj.mu``, its material's). backend: "auto", "c" or "mjx". settings:
     ``ProtocolSettings`` (default: the protocol's figures). nthread: MuJoCo
-    C threads (default: all cores).
+    C threads (default: all cores). stop: "direction" (each pull stops at its
+    own broken check) or "candidate" (a broken check stops the candidate's
+    every pull: the same success, fewer steps; ``protocol.py``).
     """
     start = time.perf_counter()
     if backend not in BACKENDS:
         raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if stop not in STOPS:
+        raise InputError(f"stop must be one of {STOPS}, got {stop!r}")
     backend = default_backend() if backend == "auto" else backend
     settings = settings or ProtocolSettings()
     A = check_actions(actions)
@@ -156,8 +167,8 @@ def verify_candidates(actions, obj, object_pose, mu: float | None = None, backen
     force_sim = force_world @ T_world_object[:3, :3]  # into the object frame: R^T f, row-wise
     grasp_qpos, start_qpos = initial_qpos(vm, schedule[1]), initial_qpos(vm, schedule[0])
     run = _run_c if backend == "c" else _run_mjx
-    depth, trans, rot = run(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread)
+    depth, trans, rot = run(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread, stop)
     success, cause = verdict(trans, rot, depth, settings)
     return VerifyResult(success=success, cause=cause, translation=trans, rotation=rot, penetration=depth,
                         failed_direction=first_failed_direction(trans, rot, settings), backend=backend,
-                        seconds=time.perf_counter() - start, settings=settings)
+                        seconds=time.perf_counter() - start, settings=settings, stop=stop)

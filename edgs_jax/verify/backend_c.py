@@ -6,8 +6,10 @@ again for each direction (the closing has no external force and the
 physics is deterministic). Stage 2 runs in segments of ``check_every``
 steps; after each segment the object pose is checked and environments that
 already broke a threshold stop there (their verdict cannot change), as
-DexGraspBench stops early. Candidates are processed in chunks so that the
-state trajectories rollout returns stay small.
+DexGraspBench stops early; with ``stop="candidate"`` so do the other
+directions of their candidate (``protocol.keep_running``). Candidates are
+processed in chunks so that the state trajectories rollout returns stay
+small.
 
 Every rollout call restarts the constraint solver cold (rollout returns no
 warm-start), identically for every candidate.
@@ -22,7 +24,7 @@ import numpy as np
 from mujoco import rollout
 
 from edgs_jax.verify.model import VerifyModel
-from edgs_jax.verify.protocol import ProtocolSettings, h_at_step, pose_change
+from edgs_jax.verify.protocol import ProtocolSettings, h_at_step, keep_running, pose_change
 
 _S = mujoco.mjtState
 _STAGE1_SPEC = int(_S.mjSTATE_CTRL | _S.mjSTATE_MOCAP_POS | _S.mjSTATE_MOCAP_QUAT)
@@ -64,22 +66,23 @@ class CRunner:
         return states[..., a:a + 3], states[..., a + 3:a + 7]
 
     def run(self, qpos0: np.ndarray, mocap_pos: np.ndarray, mocap_quat: np.ndarray, schedule,
-            settings: ProtocolSettings, force_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(translation (N, k), rotation (N, k)) maxima over the checks, for k pull forces (k, 3) N."""
+            settings: ProtocolSettings, force_world: np.ndarray, stop: str = "direction"):
+        """(translation (N, k), rotation (N, k)) maxima over the checks, for k pull forces (k, 3) N;
+        ``stop`` as ``protocol.STOPS``."""
         n = len(qpos0)
         trans, rot = np.zeros((n, len(force_world))), np.zeros((n, len(force_world)))
         for lo in range(0, n, CHUNK):
             sl = slice(lo, min(n, lo + CHUNK))
             sched = tuple(s[sl] for s in schedule)
             trans[sl], rot[sl] = self._run_chunk(qpos0[sl], mocap_pos[sl], mocap_quat[sl], sched, settings,
-                                                 force_world)
+                                                 force_world, stop)
         return trans, rot
 
     def _rollout(self, states, control, spec, nstep):
         out, _ = self.pool.rollout(self.vm.model, self.datas, states, control, control_spec=spec, nstep=nstep)
         return out
 
-    def _run_chunk(self, qpos0, mocap_pos, mocap_quat, schedule, settings, force_world):
+    def _run_chunk(self, qpos0, mocap_pos, mocap_quat, schedule, settings, force_world, stop):
         vm = self.vm
         n, k = len(qpos0), len(force_world)
         ctrl = self._ctrl(h_at_step(schedule, np.arange(settings.close_steps), settings))  # (n, S, nu)
@@ -103,7 +106,7 @@ class CRunner:
             trans[alive], rot[alive] = np.maximum(trans[alive], t), np.maximum(rot[alive], r)
             ok = np.isfinite(t) & (t < settings.max_translation) & (r < settings.max_rotation)
             trans[alive[~np.isfinite(t)]] = np.nan
-            alive = alive[ok]
+            alive = alive[keep_running(alive, ok, k, stop)]
             if not len(alive):
                 break
         return trans.reshape(n, k), rot.reshape(n, k)

@@ -44,7 +44,7 @@ import numpy as np
 
 from edgs_jax.errors import InputError
 from edgs_jax.verify.model import VerifyModel
-from edgs_jax.verify.protocol import ProtocolSettings, h_at_step, pose_change
+from edgs_jax.verify.protocol import ProtocolSettings, h_at_step, keep_running, pose_change
 
 
 def _import_mjx():
@@ -133,7 +133,7 @@ class MjxRunner:
         with _mjx_config():
             return np.asarray(self._depth(*_f32(qpos, mocap_pos, mocap_quat)), dtype=np.float64)
 
-    def run(self, qpos0, mocap_pos, mocap_quat, schedule, settings: ProtocolSettings, force_world):
+    def run(self, qpos0, mocap_pos, mocap_quat, schedule, settings: ProtocolSettings, force_world, stop="direction"):
         """(translation (N, k), rotation (N, k)) maxima over the checks, for k pull forces (k, 3) N."""
         n, k = len(qpos0), len(force_world)
         seg = settings.check_every
@@ -158,7 +158,9 @@ class MjxRunner:
                 t, r = pose_change(pos, quat)
                 trans[alive], rot[alive] = np.fmax(trans, t)[alive], np.fmax(rot, r)[alive]
                 trans[alive & ~np.isfinite(t)] = np.nan
-                alive &= np.isfinite(t) & (t < settings.max_translation) & (r < settings.max_rotation)
+                ok = np.isfinite(t) & (t < settings.max_translation) & (r < settings.max_rotation)
+                running = np.flatnonzero(alive)
+                alive[running[~keep_running(running, ok[running], k, stop)]] = False
         return trans.reshape(n, k), rot.reshape(n, k)
 
 

@@ -43,6 +43,14 @@ MuJoCo C run the same physics:
 - The hand's closing runs once per candidate and each direction starts
   from its end state: the same as resetting and closing again, since the
   closing has no external force and the physics is deterministic.
+
+Stopping (``STOPS``): the directions run side by side and each stops at
+its first check that breaks a threshold ("direction": every direction's
+maxima are complete). With "candidate" a broken check stops every
+direction of its candidate, as DexGraspBench's loop stops at the first
+failed direction: the verdict (success) is the same, the other directions'
+maxima are those up to that check, and the cause and failed direction are
+read from the directions that broke there.
 """
 
 from __future__ import annotations
@@ -64,6 +72,7 @@ DIRECTIONS = np.array(
 DIRECTION_NAMES = ("-x", "+x", "-y", "+y", "-z", "+z")
 BEND_DOFS = np.asarray(protocol.BEND_DOFS)  # the bending DOFs as an index array
 N_DIRECTIONS = len(DIRECTION_NAMES)
+STOPS = ("direction", "candidate")  # what a broken check stops (module docstring)
 
 
 class FailureCause(enum.IntEnum):
@@ -196,3 +205,16 @@ def pose_change(pos: np.ndarray, quat: np.ndarray) -> tuple[np.ndarray, np.ndarr
     norm = np.linalg.norm(quat, axis=-1)
     w = np.abs(quat[..., 0]) / np.where(norm > 0, norm, 1.0)
     return np.linalg.norm(pos, axis=-1), 2.0 * np.arccos(np.clip(w, 0.0, 1.0))
+
+
+def keep_running(alive: np.ndarray, ok: np.ndarray, k: int, stop: str) -> np.ndarray:
+    """(m,) bool: which running environments go on after a check.
+
+    alive: (m,) indices of the running environments among N k, candidate-major
+    (candidate ``i``'s directions are ``i k .. i k + k - 1``); ok: (m,) their
+    check passed. ``stop`` as ``STOPS`` (module docstring).
+    """
+    if stop == "direction":
+        return ok
+    broken = np.unique(alive[~ok] // k)
+    return ok & ~np.isin(alive // k, broken)
