@@ -92,6 +92,13 @@ def test_a_local_sweep_writes_every_grasp_once(reference):
     fc, verified = np.asarray(rows["force_closure"]), rows["verified"]
     assert fc.any() and all((v is not None) == f for v, f in zip(verified, fc))  # the force-closure rows, only
     assert not list(Path(out).glob(".*.tmp"))
+    # Every part reports its worker's stages; the simulated rows (stepped in MuJoCo) are the verdicts not
+    # refused at the penetration check, and they took physics steps.
+    causes = rows["verify_cause"]
+    assert result.verified == sum(v is not None for v in verified)
+    assert result.simulated == sum(c not in (None, "PENETRATION") for c in causes)
+    assert len(result.part_stages) == result.written and result.simulated > 0
+    assert sum(p["steps"] for p in result.part_stages) >= result.simulated * SweepConfig().protocol.close_steps
     counts = {r["object"]: r for r in sweep.summary(out)}
     for name in ("orange", "crate"):
         mine = np.asarray(rows["object"]) == name
@@ -126,6 +133,31 @@ def test_rows_reproduce_their_verdicts_and_lie_in_the_files_frame(reference, box
     assert len(contacts)
     distance = np.abs(trimesh.proximity.signed_distance(trimesh.load(box_file, force="mesh"), contacts))
     assert np.median(distance) < CONTACT_TOLERANCE
+
+
+def test_an_objects_field_is_computed_once_and_read_back_whole(tmp_path, monkeypatch):
+    from edgs_jax.objects import sdf_field
+    from edgs_jax.sweep import work
+
+    monkeypatch.setattr(work, "fields_dir", lambda: tmp_path)
+    orange = objects.get("orange")
+    reference = sdf_field(orange, shape=12)
+    work._field(orange, 12)
+    (stored,) = tmp_path.glob("orange-*.npz")
+
+    def _not_again(*args, **kwargs):
+        raise AssertionError("the stored field was computed again")
+
+    monkeypatch.setattr(objects, "sdf_field", _not_again)
+    again = work._field(orange, 12)
+    for name in ("origin", "voxel", "values"):
+        np.testing.assert_array_equal(np.asarray(getattr(again, name)), np.asarray(getattr(reference, name)))
+    monkeypatch.undo()
+    monkeypatch.setattr(work, "fields_dir", lambda: tmp_path)
+    stored.write_bytes(stored.read_bytes()[:64])  # a damaged file: computed again and written whole
+    np.testing.assert_array_equal(np.asarray(work._field(orange, 12).values), np.asarray(reference.values))
+    with np.load(stored) as data:
+        np.testing.assert_array_equal(data["values"], np.asarray(reference.values))
 
 
 def test_the_same_call_again_continues_and_another_configuration_is_refused(reference, inputs, tmp_path):

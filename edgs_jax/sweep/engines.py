@@ -42,14 +42,24 @@ class WorkerError(EdgsError):
 
 
 def unit_task(unit: tuple) -> tuple:
-    """Runs one unit in a worker: (key, source, chunk, config) -> (key, Arrow table, (candidates s, verify s), stats)."""
+    """Runs one unit in a worker: (key, source, chunk, config) -> (key, Arrow table, (candidates s, verify s), stats).
+
+    stats: candidates, verified (rows given a verdict), simulated (those stepped in MuJoCo: not refused
+    for penetration), passed, pid, stages (``work.compute_unit``'s seconds per stage and physics steps,
+    with table_s: the Arrow conversion).
+    """
     from edgs_jax.sweep import store, work
 
     key, source, chunk, config = unit
     rows = work.compute_unit(source, chunk, config)
+    t0 = time.perf_counter()
+    table = store.to_table(rows)
+    stages = dict(rows["_stages"], table_s=time.perf_counter() - t0)
+    simulated = rows["_verify_mask"] & (rows["verify_cause"] != "PENETRATION")
     stats = {"candidates": len(rows["grasp_id"]), "verified": int(rows["_verify_mask"].sum()),
-             "passed": int(sum(v is True for v in rows["verified"])), "pid": os.getpid()}
-    return key, store.to_table(rows), rows["_seconds"], stats
+             "simulated": int(simulated.sum()), "passed": int(sum(v is True for v in rows["verified"])),
+             "pid": os.getpid(), "stages": stages}
+    return key, table, rows["_seconds"], stats
 
 
 def cores() -> int:

@@ -35,12 +35,14 @@ class SweepResult:
     """What one ``run`` call did.
 
     out: the directory. units: the sweep's work units; skipped: those already complete;
-    written: parts this call wrote (rows: their rows, candidates: those rows' candidates,
-    verified: rows simulated, passed: rows whose verdict is success). seconds: wall time of
-    the call; first_part_s: seconds until its first part arrived (start-up included);
+    written: parts this call wrote (rows: their rows, verified: rows given a verdict,
+    simulated: those stepped in MuJoCo, i.e. not refused for penetration, passed: rows whose
+    verdict is success). seconds: wall time of the call; first_part_s: seconds until its first
+    part arrived (start-up included); write_s: the driver's seconds writing parts and manifests;
     part_times: seconds (since the start) at which each part arrived, part_rows / part_verified /
-    part_passed: each part's counts, in the same order. restarts: worker
-    pools restarted after a worker died. engine, workers: how it ran.
+    part_simulated / part_passed: each part's counts, part_stages: its worker's seconds per stage
+    and physics steps (``engines.unit_task``), in the same order. restarts: worker pools
+    restarted after a worker died. engine, workers: how it ran.
     """
 
     out: Path
@@ -50,13 +52,17 @@ class SweepResult:
     written: int = 0
     rows: int = 0
     verified: int = 0
+    simulated: int = 0
     passed: int = 0
     seconds: float = 0.0
     first_part_s: float | None = None
+    write_s: float = 0.0
     part_times: list = field(default_factory=list)
     part_rows: list = field(default_factory=list)
     part_verified: list = field(default_factory=list)
+    part_simulated: list = field(default_factory=list)
     part_passed: list = field(default_factory=list)
+    part_stages: list = field(default_factory=list)
     restarts: int = 0
     engine: str = "local"
     workers: int = 1
@@ -167,20 +173,25 @@ def _execute(todo, manifest, directory, config, result, engine, workers, address
     parts_total = result.units
     try:
         for key, table, seconds, stats in runner.run(todo):
+            t_write = time.perf_counter()
             path = store.write_part(directory, key[0], key[1], table)
             manifest["parts"][path.name] = {"object": key[0], "chunk": key[1], "rows": table.num_rows,
                                             "verified": stats["verified"], "passed": stats["passed"],
                                             "candidates_s": round(seconds[0], 4), "verify_s": round(seconds[1], 4)}
             store.write_manifest(directory, manifest)
+            result.write_s += time.perf_counter() - t_write
             now = time.perf_counter() - t0
             result.first_part_s = now if result.first_part_s is None else result.first_part_s
             result.part_times.append(now)
             result.part_rows.append(table.num_rows)
             result.part_verified.append(stats["verified"])
+            result.part_simulated.append(stats["simulated"])
             result.part_passed.append(stats["passed"])
+            result.part_stages.append(stats["stages"])
             result.written += 1
             result.rows += table.num_rows
             result.verified += stats["verified"]
+            result.simulated += stats["simulated"]
             result.passed += stats["passed"]
             bar.update(table.num_rows)
             bar.set_postfix_str(f"parts {len(manifest['parts'])}/{parts_total}, verified {result.verified}, "

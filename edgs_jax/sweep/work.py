@@ -38,7 +38,9 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import json
 import time
+import zipfile
 
 import numpy as np
 
@@ -72,15 +74,48 @@ def load_object(source: ObjectSource):
     return obj
 
 
+def _field(obj, field_nodes: int):
+    """``objects.sdf_field(obj, shape=field_nodes)``, kept on disk beside the exported stages (``fields_dir``):
+    one object's field takes seconds (the mug's about 2 s on one core), a stored one milliseconds, so each
+    object's is computed once, not once per worker and run. The key holds the mesh's and its convex parts'
+    geometry, the node count and the code's hash; a file that does not read back is computed again."""
+    import jax.numpy as jnp
+
+    from edgs_jax.atomic import write_with
+    from edgs_jax.objects import sdf_field
+    from edgs_jax.objects.mesh_file import geometry_hash
+    from edgs_kernels.sdf import SDFField
+
+    folder = fields_dir()
+    if folder is None:
+        return sdf_field(obj, shape=field_nodes)
+    key = hashlib.sha256(json.dumps([obj.name, geometry_hash(obj.mesh), [geometry_hash(q) for q in obj.parts],
+                                     field_nodes, _code_hash()]).encode()).hexdigest()[:24]
+    path = folder / f"{obj.name}-{key}.npz"
+    try:
+        with open(path, "rb") as f, np.load(f) as data:
+            return SDFField(*(jnp.asarray(data[k], jnp.float32) for k in ("origin", "voxel", "values")))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # none yet, or damaged
+        pass
+    field = sdf_field(obj, shape=field_nodes)
+    arrays = {k: np.asarray(getattr(field, k)) for k in ("origin", "voxel", "values")}
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+
+    write_with(path, write)  # atomic: racing workers each write a whole file
+    return field
+
+
 @functools.lru_cache(maxsize=16)
 def _object_data(source: ObjectSource, field_nodes: int):
     """(model, field, surface points (P, 3), normals (P, 3), torque scale, output offset (3,))."""
     import trimesh
 
-    from edgs_jax.objects import sdf_field
-
     obj = load_object(source)
-    field = sdf_field(obj, shape=field_nodes)
+    field = _field(obj, field_nodes)
     rng = np.random.default_rng(name_seed(obj.name))
     points, faces = trimesh.sample.sample_surface(obj.mesh, SURFACE_POOL, seed=rng)
     normals = np.asarray(obj.mesh.face_normals)[faces]
@@ -117,6 +152,17 @@ _FIELDS = ("action", "epsilon", "force_closure", "feasible", "num_active", "cont
            "contact_active", "palm_active")  # what ``evaluate`` returns, in order
 
 
+@functools.lru_cache(maxsize=1)
+def _hand_model():
+    """(hand model, its contact points). Built eagerly (about a hundred small JAX programs: seconds) before a
+    stage is traced (``_stage``), never inside a trace; a worker that finds every stage exported skips it."""
+    from edgs_jax import robots
+    from edgs_kernels.hand_points import hand_points
+
+    hand = robots.inspire_hand()
+    return hand, hand_points(hand)
+
+
 @functools.lru_cache(maxsize=4)
 def _kernels(config: SweepConfig):
     """The stages for a configuration, flat arrays in and out (so they export):
@@ -124,18 +170,14 @@ def _kernels(config: SweepConfig):
     import jax
     import jax.numpy as jnp
 
-    from edgs_jax import robots
     from edgs_jax.planner import open_preshape
     from edgs_kernels.candidates import evaluate_batch
     from edgs_kernels.closing import placed_field
     from edgs_kernels.hand import hand_qpos
-    from edgs_kernels.hand_points import hand_points
     from edgs_kernels.refine import grasp_energy, refine_grasps
     from edgs_kernels.sampling import grasp_frame, sample_wrist_poses
     from edgs_kernels.sdf import SDFField
 
-    hand = robots.inspire_hand()
-    points = hand_points(hand)
     lift = jnp.array([0.0, 0.0, LIFT], jnp.float32)
     unit_quat = jnp.array([1.0, 0.0, 0.0, 0.0], jnp.float32)
 
@@ -152,6 +194,7 @@ def _kernels(config: SweepConfig):
 
     def evaluate(origin, voxel, values, poses, h_pre, mu, scale, travel, standoff):
         scene = placed_field(SDFField(origin, voxel, values), lift, unit_quat)
+        hand, points = _hand_model()
         c = evaluate_batch(hand, points, scene, poses, h_pre, mu, lift, scale,
                            jnp.float32(config.max_penetration), jnp.float32(config.torsion), travel, standoff,
                            config.num_edges, config.min_active, config.closing_steps, config.closing_refine,
@@ -164,6 +207,7 @@ def _kernels(config: SweepConfig):
     if config.refine_steps > 0:
         def refine(origin, voxel, values, actions, active, palm, mu, scale):
             scene = placed_field(SDFField(origin, voxel, values), lift, unit_quat)
+            hand, points = _hand_model()
 
             def energy(action, active_, palm_):
                 return grasp_energy(hand, points, scene, action, active_, palm_, mu, lift, scale,
@@ -173,12 +217,12 @@ def _kernels(config: SweepConfig):
                                 learning_rate=config.refine_rate).actions
             return out[:, :6], open_preshape(out[:, 6:])
 
-    qpos = jax.vmap(lambda h: hand_qpos(hand, h))
+    qpos = jax.vmap(lambda h: hand_qpos(_hand_model()[0], h))
     return sample, evaluate, refine, qpos
 
 
 def export_cache_dir():
-    """Where the exported stages are kept: ``exports`` beside JAX's compilation cache (None: not kept)."""
+    """Where the exported stages are kept: ``sweep_exports`` beside JAX's compilation cache (None: not kept)."""
     import jax
     from pathlib import Path
 
@@ -186,16 +230,22 @@ def export_cache_dir():
     return None if not cache else Path(cache).parent / "sweep_exports"
 
 
+def fields_dir():
+    """Where the objects' fields are kept: ``sweep_fields`` beside the exported stages (None: not kept)."""
+    folder = export_cache_dir()
+    return None if folder is None else folder.parent / "sweep_fields"
+
+
 @functools.lru_cache(maxsize=1)
 def _code_hash() -> str:
-    """Hash of the code the stages are traced from (kernels, this module, the hand model)."""
+    """Hash of the code the stages and fields come from (kernels, this module, the hand model, the field builder)."""
     from pathlib import Path
 
     import edgs_kernels
 
     root = Path(__file__).resolve().parents[1]  # edgs_jax/
     files = sorted(Path(edgs_kernels.__file__).parent.glob("*.py")) + sorted((root / "models").glob("*.xml"))
-    files += [Path(__file__), root / "robots.py", *sorted((root / "planner").glob("*.py"))]
+    files += [Path(__file__), root / "robots.py", root / "objects" / "sdf.py", *sorted((root / "planner").glob("*.py"))]
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode())
@@ -224,6 +274,7 @@ def _stage(tag: str, fn, args: tuple, config: SweepConfig):
 
     exported = None if path is None else read_exported(path)  # a damaged or cut-short file is removed: None
     if exported is None:
+        _hand_model()  # built here, outside the trace: inside it its eager programs would be staged out
         exported = jax.export.export(jax.jit(fn))(*args)
         if path is not None:
             write_exported(path, exported)  # checksummed, atomic
@@ -235,7 +286,7 @@ def _stage(tag: str, fn, args: tuple, config: SweepConfig):
 def _palm_x() -> float:
     from edgs_jax import robots
 
-    hand = robots.inspire_hand()
+    hand = robots.inspire_hand()  # parsed once (cached), no JAX programs
     return float(np.asarray(hand.site_pos)[hand.site_names.index("palm"), 0])
 
 
@@ -246,6 +297,7 @@ def compute_unit(source: ObjectSource, chunk: int, config: SweepConfig) -> dict:
 
     t0 = time.perf_counter()
     obj, field, surface, normals, scale, offset = _object_data(source, config.field_nodes)
+    object_s = time.perf_counter() - t0
     sample, evaluate, refine, qpos = _kernels(config)
     f32 = jnp.float32
     rng = np.random.default_rng([config.seed, name_seed(source.name), chunk])
@@ -293,8 +345,12 @@ def compute_unit(source: ObjectSource, chunk: int, config: SweepConfig) -> dict:
         "palm_active": out["palm_active"][:n],
         "mu": np.full(n, float(mu)),
     }
+    t1 = time.perf_counter()
     rows.update(_verify(obj, action, fc, config, n))
+    verify_s = time.perf_counter() - t1
     rows["_seconds"] = (candidates_s, time.perf_counter() - t0 - candidates_s)
+    rows["_stages"] = {"object_s": object_s, "candidates_s": candidates_s - object_s, "rows_s": t1 - t0 - candidates_s,
+                       "verify_s": verify_s, "steps": rows.pop("_steps")}
     return rows
 
 
@@ -316,7 +372,7 @@ def _verify(obj, action: np.ndarray, fc: np.ndarray, config: SweepConfig, n: int
     k = len(config.protocol.directions)
     out = {"verified": np.full(n, None, dtype=object), "verify_cause": np.full(n, None, dtype=object),
            "penetration": np.full(n, np.nan), "pull_translation": np.full((n, k), np.nan),
-           "pull_rotation": np.full((n, k), np.nan), "_verify_mask": np.zeros(n, bool)}
+           "pull_rotation": np.full((n, k), np.nan), "_verify_mask": np.zeros(n, bool), "_steps": 0}
     rows = np.flatnonzero(fc)
     if config.verify == "none" or not len(rows):
         return out
@@ -332,4 +388,5 @@ def _verify(obj, action: np.ndarray, fc: np.ndarray, config: SweepConfig, n: int
     out["pull_translation"][rows] = result.translation
     out["pull_rotation"][rows] = result.rotation
     out["_verify_mask"][rows] = True
+    out["_steps"] = result.steps
     return out

@@ -58,7 +58,8 @@ class VerifyResult:
     deepest hand-object penetration at the grasp configuration.
     failed_direction: (N,) index of the first direction that broke a
     threshold (-1: none). stop: what a broken check stopped (``STOPS``).
-    seconds: wall time of the call.
+    steps: physics steps simulated (environments x steps; MJX runs every
+    environment to the end). seconds: wall time of the call.
     """
 
     success: np.ndarray
@@ -71,6 +72,7 @@ class VerifyResult:
     seconds: float
     settings: ProtocolSettings
     stop: str = "direction"
+    steps: int = 0
 
     @property
     def causes(self) -> tuple[str, ...]:
@@ -112,16 +114,18 @@ def _c_runner(vm: VerifyModel, nthread: int | None) -> CRunner:
 
 
 def _run_c(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread, stop):
-    """(depth (N,), translation (N, k), rotation (N, k)) on MuJoCo C; penetrating candidates are not simulated."""
+    """(depth (N,), translation (N, k), rotation (N, k), steps) on MuJoCo C; penetrating candidates are not
+    simulated."""
     settings, n, k = vm.settings, len(grasp_qpos), len(force_sim)
     depth = penetration_depth(vm, grasp_qpos, mocap_pos, mocap_quat)
     trans, rot = np.full((n, k), np.nan), np.full((n, k), np.nan)
     sim = np.flatnonzero(depth <= settings.max_penetration)
+    runner = _c_runner(vm, nthread)
+    before = runner.steps
     if len(sim):
-        trans[sim], rot[sim] = _c_runner(vm, nthread).run(start_qpos[sim], mocap_pos[sim], mocap_quat[sim],
-                                                          tuple(s[sim] for s in schedule), settings, force_sim,
-                                                          stop)
-    return depth, trans, rot
+        trans[sim], rot[sim] = runner.run(start_qpos[sim], mocap_pos[sim], mocap_quat[sim],
+                                          tuple(s[sim] for s in schedule), settings, force_sim, stop)
+    return depth, trans, rot, runner.steps - before
 
 
 def _run_mjx(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread, stop):
@@ -132,7 +136,7 @@ def _run_mjx(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_
     trans, rot = runner.run(start_qpos, mocap_pos, mocap_quat, schedule, vm.settings, force_sim, stop)
     deep = depth > vm.settings.max_penetration
     trans[deep], rot[deep] = np.nan, np.nan
-    return depth, trans, rot
+    return depth, trans, rot, trans.size * (vm.settings.close_steps + vm.settings.hold_steps)
 
 
 def verify_candidates(actions, obj, object_pose, mu: float | None = None, backend: str = "auto",
@@ -167,8 +171,9 @@ def verify_candidates(actions, obj, object_pose, mu: float | None = None, backen
     force_sim = force_world @ T_world_object[:3, :3]  # into the object frame: R^T f, row-wise
     grasp_qpos, start_qpos = initial_qpos(vm, schedule[1]), initial_qpos(vm, schedule[0])
     run = _run_c if backend == "c" else _run_mjx
-    depth, trans, rot = run(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread, stop)
+    depth, trans, rot, steps = run(vm, grasp_qpos, start_qpos, mocap_pos, mocap_quat, schedule, force_sim, nthread,
+                                   stop)
     success, cause = verdict(trans, rot, depth, settings)
     return VerifyResult(success=success, cause=cause, translation=trans, rotation=rot, penetration=depth,
                         failed_direction=first_failed_direction(trans, rot, settings), backend=backend,
-                        seconds=time.perf_counter() - start, settings=settings, stop=stop)
+                        seconds=time.perf_counter() - start, settings=settings, stop=stop, steps=int(steps))

@@ -46,6 +46,7 @@ class CRunner:
         # Offsets inside a FULLPHYSICS state: [time, qpos, qvel, act, ...].
         self.qpos_off = 1
         self.nbody = m.nbody
+        self.steps = 0  # physics steps run so far (environments x steps, every rollout call)
 
     def close(self) -> None:
         self.pool.close()
@@ -80,6 +81,7 @@ class CRunner:
 
     def _rollout(self, states, control, spec, nstep):
         out, _ = self.pool.rollout(self.vm.model, self.datas, states, control, control_spec=spec, nstep=nstep)
+        self.steps += len(states) * nstep
         return out
 
     def _run_chunk(self, qpos0, mocap_pos, mocap_quat, schedule, settings, force_world, stop):
