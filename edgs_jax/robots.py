@@ -79,9 +79,15 @@ def _hand_qpos_batch():
 
 
 def hand_joint_angles(h: np.ndarray) -> np.ndarray:
-    """Inspire hand joint angles (N, 12) float64 at which the servos settle for commands h (N, 6)."""
-    h = np.asarray(h, dtype=np.float64)
-    return np.asarray(_hand_qpos_batch()(jnp.asarray(h)), dtype=np.float64).reshape(len(h), -1)
+    """Inspire hand joint angles (N, 12) float64 at which the servos settle for commands h (N, 6).
+
+    The batch is padded to the next power of two (rows are independent: the same values), so a process
+    compiles a handful of shapes, not one per N (each costs 0.05-0.3 s on a loaded 2-core machine).
+    """
+    h = np.asarray(h, dtype=np.float64).reshape(-1, 6)
+    n = len(h)
+    padded = np.concatenate([h, np.zeros(((1 << max(n - 1, 0).bit_length()) - n, 6))])
+    return np.asarray(_hand_qpos_batch()(jnp.asarray(padded)), dtype=np.float64)[:n]  # (n, 12)
 
 
 def load_mjcf(path: str | Path) -> KinematicTree:

@@ -230,6 +230,16 @@ def test_stopping_a_candidate_at_its_first_broken_check_keeps_every_verdict():
     assert np.all(fast.cause[changed] == FailureCause.ROTATION)
 
 
+def test_hand_joint_angles_of_a_batch_are_those_of_each_row():
+    # The batch is padded to a power of two inside: no row may depend on the batch's size or padding.
+    from edgs_jax.robots import hand_joint_angles
+
+    h = np.random.default_rng(3).uniform(0.0, 1.0, (11, 6))
+    rows = np.concatenate([hand_joint_angles(h[i:i + 1]) for i in range(len(h))])
+    np.testing.assert_array_equal(hand_joint_angles(h), rows)
+    assert hand_joint_angles(h[:0]).shape == (0, 12)
+
+
 def test_stop_must_be_known(can, grasps):
     with pytest.raises(InputError, match="stop"):
         verify_candidates(grasps, can, np.eye(4), stop="object")

@@ -316,6 +316,7 @@ def compute_unit(source: ObjectSource, chunk: int, config: SweepConfig) -> dict:
         args = (*grid, out["action"], out["contact_active"], out["palm_active"], mu, f32(scale))
         pose, pre = _stage("refine", refine, args, config)(*args)
         out = dict(zip(_FIELDS, run(*grid, pose, pre, mu, f32(scale), f32(0.0), f32(0.0))))
+    out = jax.block_until_ready(out)  # the stages run asynchronously: their time is theirs, not the rows'
     candidates_s = time.perf_counter() - t0
     first = chunk * config.chunk
     n = min(config.chunk, config.grasps - first)  # the last chunk may be partly used
