@@ -41,6 +41,7 @@ import hashlib
 import json
 import time
 import zipfile
+from typing import NamedTuple
 
 import numpy as np
 
@@ -163,9 +164,27 @@ def _hand_model():
     return hand, hand_points(hand)
 
 
+class Traced(NamedTuple):
+    """The settings the stages read when traced (the others reach them as arguments, or not at all): the
+    exported stages' key, so sweeps that differ in grasps, seed, sampling or verification share them."""
+
+    max_penetration: float
+    torsion: float
+    num_edges: int
+    min_active: int
+    closing_steps: int
+    closing_refine: int
+    refine_steps: int
+    refine_rate: float
+
+    @classmethod
+    def of(cls, config: SweepConfig) -> Traced:
+        return cls(*(getattr(config, f) for f in cls._fields))
+
+
 @functools.lru_cache(maxsize=4)
-def _kernels(config: SweepConfig):
-    """The stages for a configuration, flat arrays in and out (so they export):
+def _kernels(traced: Traced):
+    """The stages for these settings, flat arrays in and out (so they export):
     (sample, evaluate, refine or None, hand qpos), each un-jitted."""
     import jax
     import jax.numpy as jnp
@@ -196,25 +215,25 @@ def _kernels(config: SweepConfig):
         scene = placed_field(SDFField(origin, voxel, values), lift, unit_quat)
         hand, points = _hand_model()
         c = evaluate_batch(hand, points, scene, poses, h_pre, mu, lift, scale,
-                           jnp.float32(config.max_penetration), jnp.float32(config.torsion), travel, standoff,
-                           config.num_edges, config.min_active, config.closing_steps, config.closing_refine,
+                           jnp.float32(traced.max_penetration), jnp.float32(traced.torsion), travel, standoff,
+                           traced.num_edges, traced.min_active, traced.closing_steps, traced.closing_refine,
                            table_stop=False, table_guard=False)
         k = c.closing
         return (c.action, c.epsilon, c.force_closure, c.feasible, c.num_active, k.contact_pos, k.contact_normal,
                 k.contact_active, k.palm_active)
 
     refine = None
-    if config.refine_steps > 0:
+    if traced.refine_steps > 0:
         def refine(origin, voxel, values, actions, active, palm, mu, scale):
             scene = placed_field(SDFField(origin, voxel, values), lift, unit_quat)
             hand, points = _hand_model()
 
             def energy(action, active_, palm_):
                 return grasp_energy(hand, points, scene, action, active_, palm_, mu, lift, scale,
-                                    jnp.float32(config.torsion), num_edges=config.num_edges)
+                                    jnp.float32(traced.torsion), num_edges=traced.num_edges)
 
-            out = refine_grasps(energy, actions, active, palm, steps=config.refine_steps,
-                                learning_rate=config.refine_rate).actions
+            out = refine_grasps(energy, actions, active, palm, steps=traced.refine_steps,
+                                learning_rate=traced.refine_rate).actions
             return out[:, :6], open_preshape(out[:, 6:])
 
     qpos = jax.vmap(lambda h: hand_qpos(_hand_model()[0], h))
@@ -256,7 +275,7 @@ def _code_hash() -> str:
 _STAGES: dict = {}
 
 
-def _stage(tag: str, fn, args: tuple, config: SweepConfig):
+def _stage(tag: str, fn, args: tuple, traced: Traced):
     """``jax.jit(fn)``, through an exported (serialised StableHLO) copy on disk where possible: a new
     worker then skips tracing and lowering (seconds), and the compilation cache skips the compile."""
     import json
@@ -264,7 +283,7 @@ def _stage(tag: str, fn, args: tuple, config: SweepConfig):
     import jax
 
     spec = [(tuple(a.shape), str(a.dtype)) for a in args]
-    key = hashlib.sha256(json.dumps([tag, config.to_json(), spec, jax.__version__, _code_hash()],
+    key = hashlib.sha256(json.dumps([tag, traced._asdict(), spec, jax.__version__, _code_hash()],
                                     sort_keys=True).encode()).hexdigest()[:24]
     if key in _STAGES:
         return _STAGES[key]
@@ -298,7 +317,8 @@ def compute_unit(source: ObjectSource, chunk: int, config: SweepConfig) -> dict:
     t0 = time.perf_counter()
     obj, field, surface, normals, scale, offset = _object_data(source, config.field_nodes)
     object_s = time.perf_counter() - t0
-    sample, evaluate, refine, qpos = _kernels(config)
+    traced = Traced.of(config)
+    sample, evaluate, refine, qpos = _kernels(traced)
     f32 = jnp.float32
     rng = np.random.default_rng([config.seed, name_seed(source.name), chunk])
     count = config.chunk // SAMPLES_PER_NOMINAL
@@ -306,15 +326,15 @@ def compute_unit(source: ObjectSource, chunk: int, config: SweepConfig) -> dict:
     thumb = rng.uniform(0.0, 1.0, config.chunk)
     key = jax.random.key_data(jax.random.PRNGKey(int(rng.integers(0, 2**31 - 1))))
     args = (key, *(jnp.asarray(x, f32) for x in (a, v, c, g, thumb)), jnp.asarray(config.sigma, f32))
-    poses, h_pre = _stage("sample", sample, args, config)(*args)
+    poses, h_pre = _stage("sample", sample, args, traced)(*args)
     grid = (jnp.asarray(field.origin, f32), jnp.asarray(field.voxel, f32), jnp.asarray(field.values, f32))
     mu = f32(obj.mu if config.mu is None else config.mu)
     args = (*grid, poses, h_pre, mu, f32(scale), f32(config.approach_travel), f32(config.approach_standoff))
-    run = _stage("evaluate", evaluate, args, config)
+    run = _stage("evaluate", evaluate, args, traced)
     out = dict(zip(_FIELDS, run(*args)))
     if refine is not None:
         args = (*grid, out["action"], out["contact_active"], out["palm_active"], mu, f32(scale))
-        pose, pre = _stage("refine", refine, args, config)(*args)
+        pose, pre = _stage("refine", refine, args, traced)(*args)
         out = dict(zip(_FIELDS, run(*grid, pose, pre, mu, f32(scale), f32(0.0), f32(0.0))))
     out = jax.block_until_ready(out)  # the stages run asynchronously: their time is theirs, not the rows'
     candidates_s = time.perf_counter() - t0
@@ -335,7 +355,7 @@ def compute_unit(source: ObjectSource, chunk: int, config: SweepConfig) -> dict:
         "object_pos": np.repeat(offset[None], n, axis=0),
         "object_quat": np.repeat(np.array([[1.0, 0.0, 0.0, 0.0]]), n, axis=0),
         "action": out_action,
-        "hand_qpos": _hand_qpos(qpos, out["action"][:, 6:], config)[:n],
+        "hand_qpos": _hand_qpos(qpos, out["action"][:, 6:], traced)[:n],
         "epsilon": out["epsilon"].astype(np.float64)[:n],
         "force_closure": fc,
         "feasible": out["feasible"][:n],
@@ -355,11 +375,11 @@ def compute_unit(source: ObjectSource, chunk: int, config: SweepConfig) -> dict:
     return rows
 
 
-def _hand_qpos(qpos, h: np.ndarray, config: SweepConfig) -> np.ndarray:
+def _hand_qpos(qpos, h: np.ndarray, traced: Traced) -> np.ndarray:
     import jax.numpy as jnp
 
     args = (jnp.asarray(h, jnp.float32),)
-    return np.asarray(_stage("qpos", qpos, args, config)(*args), dtype=np.float64)
+    return np.asarray(_stage("qpos", qpos, args, traced)(*args), dtype=np.float64)
 
 
 def _builtin_hash(obj) -> str:
