@@ -79,7 +79,9 @@ def _field(obj, field_nodes: int):
     """``objects.sdf_field(obj, shape=field_nodes)``, kept on disk beside the exported stages (``fields_dir``):
     one object's field takes seconds (the mug's about 2 s on one core), a stored one milliseconds, so each
     object's is computed once, not once per worker and run. The key holds the mesh's and its convex parts'
-    geometry, the node count and the code's hash; a file that does not read back is computed again."""
+    geometry, the node count, JAX's version and the code's hash; a file that does not read back is computed
+    again."""
+    import jax
     import jax.numpy as jnp
 
     from edgs_jax.atomic import write_with
@@ -91,7 +93,7 @@ def _field(obj, field_nodes: int):
     if folder is None:
         return sdf_field(obj, shape=field_nodes)
     key = hashlib.sha256(json.dumps([obj.name, geometry_hash(obj.mesh), [geometry_hash(q) for q in obj.parts],
-                                     field_nodes, _code_hash()]).encode()).hexdigest()[:24]
+                                     field_nodes, jax.__version__, _code_hash()]).encode()).hexdigest()[:24]
     path = folder / f"{obj.name}-{key}.npz"
     try:
         with open(path, "rb") as f, np.load(f) as data:
@@ -305,7 +307,7 @@ def _stage(tag: str, fn, args: tuple, traced: Traced):
 def _palm_x() -> float:
     from edgs_jax import robots
 
-    hand = robots.inspire_hand()  # parsed once (cached), no JAX programs
+    hand = robots.inspire_hand()
     return float(np.asarray(hand.site_pos)[hand.site_names.index("palm"), 0])
 
 
