@@ -25,7 +25,8 @@ finger closing, wrenches, epsilon and force closure); with
 pre-shape (no approach slide), as the planner's refinement does. With
 ``verify="pull"`` the force-closure candidates are simulated with
 DexGraspBench's protocol (``edgs_jax.verify.verify_candidates``, MuJoCo C,
-one thread per worker); the other rows' verdicts stay null.
+one thread per worker; a broken check stops its candidate's other pulls
+with ``config.verify_stop`` "candidate"); the other rows' verdicts stay null.
 
 Output frame: a mesh file's own frame (``MeshObjectModel.file_origin``) for
 mesh objects, the object frame for built-in ones; ``object_pos`` /
@@ -37,7 +38,10 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import json
 import time
+import zipfile
+from typing import NamedTuple
 
 import numpy as np
 
@@ -71,15 +75,50 @@ def load_object(source: ObjectSource):
     return obj
 
 
+def _field(obj, field_nodes: int):
+    """``objects.sdf_field(obj, shape=field_nodes)``, kept on disk beside the exported stages (``fields_dir``):
+    one object's field takes seconds (the mug's about 2 s on one core), a stored one milliseconds, so each
+    object's is computed once, not once per worker and run. The key holds the mesh's and its convex parts'
+    geometry, the node count, JAX's version and the code's hash; a file that does not read back is computed
+    again."""
+    import jax
+    import jax.numpy as jnp
+
+    from edgs_jax.atomic import write_with
+    from edgs_jax.objects import sdf_field
+    from edgs_jax.objects.mesh_file import geometry_hash
+    from edgs_kernels.sdf import SDFField
+
+    folder = fields_dir()
+    if folder is None:
+        return sdf_field(obj, shape=field_nodes)
+    key = hashlib.sha256(json.dumps([obj.name, geometry_hash(obj.mesh), [geometry_hash(q) for q in obj.parts],
+                                     field_nodes, jax.__version__, _code_hash()]).encode()).hexdigest()[:24]
+    path = folder / f"{obj.name}-{key}.npz"
+    try:
+        with open(path, "rb") as f, np.load(f) as data:
+            return SDFField(*(jnp.asarray(data[k], jnp.float32) for k in ("origin", "voxel", "values")))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # none yet, or damaged
+        pass
+    field = sdf_field(obj, shape=field_nodes)
+    arrays = {k: np.asarray(getattr(field, k)) for k in ("origin", "voxel", "values")}
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+
+    write_with(path, write)  # atomic: racing workers each write a whole file
+    return field
+
+
 @functools.lru_cache(maxsize=16)
 def _object_data(source: ObjectSource, field_nodes: int):
     """(model, field, surface points (P, 3), normals (P, 3), torque scale, output offset (3,))."""
     import trimesh
 
-    from edgs_jax.objects import sdf_field
-
     obj = load_object(source)
-    field = sdf_field(obj, shape=field_nodes)
+    field = _field(obj, field_nodes)
     rng = np.random.default_rng(name_seed(obj.name))
     points, faces = trimesh.sample.sample_surface(obj.mesh, SURFACE_POOL, seed=rng)
     normals = np.asarray(obj.mesh.face_normals)[faces]
@@ -116,25 +155,50 @@ _FIELDS = ("action", "epsilon", "force_closure", "feasible", "num_active", "cont
            "contact_active", "palm_active")  # what ``evaluate`` returns, in order
 
 
+@functools.lru_cache(maxsize=1)
+def _hand_model():
+    """(hand model, its contact points). Built eagerly (about a hundred small JAX programs: seconds) before a
+    stage is traced (``_stage``), never inside a trace; a worker that finds every stage exported skips it."""
+    from edgs_jax import robots
+    from edgs_kernels.hand_points import hand_points
+
+    hand = robots.inspire_hand()
+    return hand, hand_points(hand)
+
+
+class Traced(NamedTuple):
+    """The settings the stages read when traced (the others reach them as arguments, or not at all): the
+    exported stages' key, so sweeps that differ in grasps, seed, sampling or verification share them."""
+
+    max_penetration: float
+    torsion: float
+    num_edges: int
+    min_active: int
+    closing_steps: int
+    closing_refine: int
+    refine_steps: int
+    refine_rate: float
+
+    @classmethod
+    def of(cls, config: SweepConfig) -> Traced:
+        return cls(*(getattr(config, f) for f in cls._fields))
+
+
 @functools.lru_cache(maxsize=4)
-def _kernels(config: SweepConfig):
-    """The stages for a configuration, flat arrays in and out (so they export):
+def _kernels(traced: Traced):
+    """The stages for these settings, flat arrays in and out (so they export):
     (sample, evaluate, refine or None, hand qpos), each un-jitted."""
     import jax
     import jax.numpy as jnp
 
-    from edgs_jax import robots
     from edgs_jax.planner import open_preshape
     from edgs_kernels.candidates import evaluate_batch
     from edgs_kernels.closing import placed_field
     from edgs_kernels.hand import hand_qpos
-    from edgs_kernels.hand_points import hand_points
     from edgs_kernels.refine import grasp_energy, refine_grasps
     from edgs_kernels.sampling import grasp_frame, sample_wrist_poses
     from edgs_kernels.sdf import SDFField
 
-    hand = robots.inspire_hand()
-    points = hand_points(hand)
     lift = jnp.array([0.0, 0.0, LIFT], jnp.float32)
     unit_quat = jnp.array([1.0, 0.0, 0.0, 0.0], jnp.float32)
 
@@ -151,33 +215,35 @@ def _kernels(config: SweepConfig):
 
     def evaluate(origin, voxel, values, poses, h_pre, mu, scale, travel, standoff):
         scene = placed_field(SDFField(origin, voxel, values), lift, unit_quat)
+        hand, points = _hand_model()
         c = evaluate_batch(hand, points, scene, poses, h_pre, mu, lift, scale,
-                           jnp.float32(config.max_penetration), jnp.float32(config.torsion), travel, standoff,
-                           config.num_edges, config.min_active, config.closing_steps, config.closing_refine,
+                           jnp.float32(traced.max_penetration), jnp.float32(traced.torsion), travel, standoff,
+                           traced.num_edges, traced.min_active, traced.closing_steps, traced.closing_refine,
                            table_stop=False, table_guard=False)
         k = c.closing
         return (c.action, c.epsilon, c.force_closure, c.feasible, c.num_active, k.contact_pos, k.contact_normal,
                 k.contact_active, k.palm_active)
 
     refine = None
-    if config.refine_steps > 0:
+    if traced.refine_steps > 0:
         def refine(origin, voxel, values, actions, active, palm, mu, scale):
             scene = placed_field(SDFField(origin, voxel, values), lift, unit_quat)
+            hand, points = _hand_model()
 
             def energy(action, active_, palm_):
                 return grasp_energy(hand, points, scene, action, active_, palm_, mu, lift, scale,
-                                    jnp.float32(config.torsion), num_edges=config.num_edges)
+                                    jnp.float32(traced.torsion), num_edges=traced.num_edges)
 
-            out = refine_grasps(energy, actions, active, palm, steps=config.refine_steps,
-                                learning_rate=config.refine_rate).actions
+            out = refine_grasps(energy, actions, active, palm, steps=traced.refine_steps,
+                                learning_rate=traced.refine_rate).actions
             return out[:, :6], open_preshape(out[:, 6:])
 
-    qpos = jax.vmap(lambda h: hand_qpos(hand, h))
+    qpos = jax.vmap(lambda h: hand_qpos(_hand_model()[0], h))
     return sample, evaluate, refine, qpos
 
 
 def export_cache_dir():
-    """Where the exported stages are kept: ``exports`` beside JAX's compilation cache (None: not kept)."""
+    """Where the exported stages are kept: ``sweep_exports`` beside JAX's compilation cache (None: not kept)."""
     import jax
     from pathlib import Path
 
@@ -185,16 +251,22 @@ def export_cache_dir():
     return None if not cache else Path(cache).parent / "sweep_exports"
 
 
+def fields_dir():
+    """Where the objects' fields are kept: ``sweep_fields`` beside the exported stages (None: not kept)."""
+    folder = export_cache_dir()
+    return None if folder is None else folder.parent / "sweep_fields"
+
+
 @functools.lru_cache(maxsize=1)
 def _code_hash() -> str:
-    """Hash of the code the stages are traced from (kernels, this module, the hand model)."""
+    """Hash of the code the stages and fields come from (kernels, this module, the hand model, the field builder)."""
     from pathlib import Path
 
     import edgs_kernels
 
     root = Path(__file__).resolve().parents[1]  # edgs_jax/
     files = sorted(Path(edgs_kernels.__file__).parent.glob("*.py")) + sorted((root / "models").glob("*.xml"))
-    files += [Path(__file__), root / "robots.py", *sorted((root / "planner").glob("*.py"))]
+    files += [Path(__file__), root / "robots.py", root / "objects" / "sdf.py", *sorted((root / "planner").glob("*.py"))]
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode())
@@ -205,7 +277,7 @@ def _code_hash() -> str:
 _STAGES: dict = {}
 
 
-def _stage(tag: str, fn, args: tuple, config: SweepConfig):
+def _stage(tag: str, fn, args: tuple, traced: Traced):
     """``jax.jit(fn)``, through an exported (serialised StableHLO) copy on disk where possible: a new
     worker then skips tracing and lowering (seconds), and the compilation cache skips the compile."""
     import json
@@ -213,7 +285,7 @@ def _stage(tag: str, fn, args: tuple, config: SweepConfig):
     import jax
 
     spec = [(tuple(a.shape), str(a.dtype)) for a in args]
-    key = hashlib.sha256(json.dumps([tag, config.to_json(), spec, jax.__version__, _code_hash()],
+    key = hashlib.sha256(json.dumps([tag, traced._asdict(), spec, jax.__version__, _code_hash()],
                                     sort_keys=True).encode()).hexdigest()[:24]
     if key in _STAGES:
         return _STAGES[key]
@@ -223,6 +295,7 @@ def _stage(tag: str, fn, args: tuple, config: SweepConfig):
 
     exported = None if path is None else read_exported(path)  # a damaged or cut-short file is removed: None
     if exported is None:
+        _hand_model()  # built here, outside the trace: inside it its eager programs would be staged out
         exported = jax.export.export(jax.jit(fn))(*args)
         if path is not None:
             write_exported(path, exported)  # checksummed, atomic
@@ -245,7 +318,9 @@ def compute_unit(source: ObjectSource, chunk: int, config: SweepConfig) -> dict:
 
     t0 = time.perf_counter()
     obj, field, surface, normals, scale, offset = _object_data(source, config.field_nodes)
-    sample, evaluate, refine, qpos = _kernels(config)
+    object_s = time.perf_counter() - t0
+    traced = Traced.of(config)
+    sample, evaluate, refine, qpos = _kernels(traced)
     f32 = jnp.float32
     rng = np.random.default_rng([config.seed, name_seed(source.name), chunk])
     count = config.chunk // SAMPLES_PER_NOMINAL
@@ -253,16 +328,17 @@ def compute_unit(source: ObjectSource, chunk: int, config: SweepConfig) -> dict:
     thumb = rng.uniform(0.0, 1.0, config.chunk)
     key = jax.random.key_data(jax.random.PRNGKey(int(rng.integers(0, 2**31 - 1))))
     args = (key, *(jnp.asarray(x, f32) for x in (a, v, c, g, thumb)), jnp.asarray(config.sigma, f32))
-    poses, h_pre = _stage("sample", sample, args, config)(*args)
+    poses, h_pre = _stage("sample", sample, args, traced)(*args)
     grid = (jnp.asarray(field.origin, f32), jnp.asarray(field.voxel, f32), jnp.asarray(field.values, f32))
     mu = f32(obj.mu if config.mu is None else config.mu)
     args = (*grid, poses, h_pre, mu, f32(scale), f32(config.approach_travel), f32(config.approach_standoff))
-    run = _stage("evaluate", evaluate, args, config)
+    run = _stage("evaluate", evaluate, args, traced)
     out = dict(zip(_FIELDS, run(*args)))
     if refine is not None:
         args = (*grid, out["action"], out["contact_active"], out["palm_active"], mu, f32(scale))
-        pose, pre = _stage("refine", refine, args, config)(*args)
+        pose, pre = _stage("refine", refine, args, traced)(*args)
         out = dict(zip(_FIELDS, run(*grid, pose, pre, mu, f32(scale), f32(0.0), f32(0.0))))
+    out = jax.block_until_ready(out)  # the stages run asynchronously: their time is theirs, not the rows'
     candidates_s = time.perf_counter() - t0
     first = chunk * config.chunk
     n = min(config.chunk, config.grasps - first)  # the last chunk may be partly used
@@ -281,7 +357,7 @@ def compute_unit(source: ObjectSource, chunk: int, config: SweepConfig) -> dict:
         "object_pos": np.repeat(offset[None], n, axis=0),
         "object_quat": np.repeat(np.array([[1.0, 0.0, 0.0, 0.0]]), n, axis=0),
         "action": out_action,
-        "hand_qpos": _hand_qpos(qpos, out["action"][:, 6:], config)[:n],
+        "hand_qpos": _hand_qpos(qpos, out["action"][:, 6:], traced)[:n],
         "epsilon": out["epsilon"].astype(np.float64)[:n],
         "force_closure": fc,
         "feasible": out["feasible"][:n],
@@ -292,16 +368,20 @@ def compute_unit(source: ObjectSource, chunk: int, config: SweepConfig) -> dict:
         "palm_active": out["palm_active"][:n],
         "mu": np.full(n, float(mu)),
     }
+    t1 = time.perf_counter()
     rows.update(_verify(obj, action, fc, config, n))
+    verify_s = time.perf_counter() - t1
     rows["_seconds"] = (candidates_s, time.perf_counter() - t0 - candidates_s)
+    rows["_stages"] = {"object_s": object_s, "candidates_s": candidates_s - object_s, "rows_s": t1 - t0 - candidates_s,
+                       "verify_s": verify_s, "steps": rows.pop("_steps")}
     return rows
 
 
-def _hand_qpos(qpos, h: np.ndarray, config: SweepConfig) -> np.ndarray:
+def _hand_qpos(qpos, h: np.ndarray, traced: Traced) -> np.ndarray:
     import jax.numpy as jnp
 
     args = (jnp.asarray(h, jnp.float32),)
-    return np.asarray(_stage("qpos", qpos, args, config)(*args), dtype=np.float64)
+    return np.asarray(_stage("qpos", qpos, args, traced)(*args), dtype=np.float64)
 
 
 def _builtin_hash(obj) -> str:
@@ -315,7 +395,7 @@ def _verify(obj, action: np.ndarray, fc: np.ndarray, config: SweepConfig, n: int
     k = len(config.protocol.directions)
     out = {"verified": np.full(n, None, dtype=object), "verify_cause": np.full(n, None, dtype=object),
            "penetration": np.full(n, np.nan), "pull_translation": np.full((n, k), np.nan),
-           "pull_rotation": np.full((n, k), np.nan), "_verify_mask": np.zeros(n, bool)}
+           "pull_rotation": np.full((n, k), np.nan), "_verify_mask": np.zeros(n, bool), "_steps": 0}
     rows = np.flatnonzero(fc)
     if config.verify == "none" or not len(rows):
         return out
@@ -324,11 +404,12 @@ def _verify(obj, action: np.ndarray, fc: np.ndarray, config: SweepConfig, n: int
     local = action[rows].copy()
     local[:, 2] -= LIFT  # the object frame, object at the origin
     result = verify_candidates(local, obj, np.eye(4), mu=None if config.mu is None else config.mu, backend="c",
-                               settings=config.protocol, nthread=1)
+                               settings=config.protocol, nthread=1, stop=config.verify_stop)
     out["verified"][rows] = result.success.tolist()
     out["verify_cause"][rows] = list(result.causes)
     out["penetration"][rows] = result.penetration
     out["pull_translation"][rows] = result.translation
     out["pull_rotation"][rows] = result.rotation
     out["_verify_mask"][rows] = True
+    out["_steps"] = result.steps
     return out
