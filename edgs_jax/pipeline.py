@@ -542,7 +542,7 @@ def _plan_stage(result, stages, robot, target, q_current, T_world_base, config, 
 
         material = result.material or getattr(result.enrichment, "material", None)  # RERE's class: the density
         result.verification = verifier = PerceivedVerifier(result.observation, result.mask, material, result.mu,
-                                                           verify, config.field_nodes)
+                                                           verify, config.field_nodes, arm=(q_current, T_world_base))
         path_check = None
     elif verify:
         result.verification = VerifierLog()

@@ -13,6 +13,8 @@ rotation; quaternions w-x-y-z.
   planner's lift check). ``HOLD_TIME``: s the lifted grasp is held before it is judged.
 - ``TRANSFER_DISTANCE``: m the lifted object is carried horizontally to the place pose
   (the paper's transfer), ``CARRY_RISE`` m higher than the lift.
+- ``LIFT_FRACTION`` / ``TRANSFER_FRACTION``: the shares of the lift and of the transfer the
+  target must follow for a success (the world's judge and the perceived twin's verdict).
 - ``UR5_BASE_POSE``: (pos, quat) of the UR5 base (DH frame 0) in the table scene's
   world; ``default_base_pose()`` as a (4, 4). ``HOME_Q``: (6,) the simulated arm's
   start joints (the flange beside the table, out of the camera's view).
@@ -33,6 +35,8 @@ LIFT_HEIGHT = 0.10
 HOLD_TIME = 2.0
 TRANSFER_DISTANCE = 0.30
 CARRY_RISE = 0.10
+LIFT_FRACTION = 0.8  # the target must rise this share of the lift
+TRANSFER_FRACTION = 0.8  # and travel this share of the transfer, horizontally
 UR5_BASE_POSE = ((-0.45, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))  # world (-0.45, 0, 0), base x along world +x
 # Flange at base (0.0, -0.40, 0.50), fingers down: beside the table, out of the overhead camera's view.
 HOME_Q = (4.989, -2.887, 1.142, 0.175, -1.571, 0.276)

@@ -8,9 +8,10 @@ the rendered depth image with the true mask and the object's material
 it asks to verify (its best ``verify_top`` ranked ones) are the sample. Each
 candidate is then
 
-- executed in the true simulation: ``twin.LiftTwin`` (``SimRobot`` +
-  ``sim.execute_grasp`` on a copy of the scene: the arm at the pre-grasp on
-  the plan's IK branch, approach, close + squeeze, lift 10 cm, hold 2 s);
+- executed in the true simulation as the protocol executes a plan: ``twin.LiftTwin(judged=True)``
+  (``SimRobot`` + ``sim.world.judged_execution`` on a copy of the scene: the arm at the
+  pre-grasp on the plan's IK branch, approach, close + squeeze, lift 10 cm, transfer 30 cm
+  to the place pose, hold 2 s, the world's judge);
 - scored by epsilon (the planner's, signed; force closure = epsilon > 0 and
   feasible), by the torque-limited hold margin (``verify.perceived_hold``:
   perceived mass, the RH56's limits), by the perceived twin
@@ -25,9 +26,11 @@ Reported: precision, recall and agreement of each predictor's verdict with
 the execution's success (95% Wilson intervals on the agreement), AUC of the
 continuous scores, and the twin's agreement for every (K', q).
 
-Resumable: one JSON line per scene in ``--json PATH`` + ``.partial``.
+Resumable: one JSON line per scene in ``--json PATH`` + ``.partial``. ``--merge A.json B.json ...``
+summarises the scenes of several runs (several tuning seeds) as one.
 
     nice -n 10 python -m experiments.twin_agreement [--seed 100] [--poses 3] [--twins 8] [--json PATH]
+    python -m experiments.twin_agreement --merge A.json B.json [--json PATH]
 """
 
 from __future__ import annotations
@@ -55,6 +58,8 @@ from edgs_jax.twin import LiftTwin  # noqa: E402
 from edgs_jax.verify.perceived import oracle_scene, perceived_scene  # noqa: E402
 from edgs_jax.verify.perceived_api import PerceivedTwin, TwinConfig  # noqa: E402
 from edgs_jax.verify.perceived_hold import hold_scores  # noqa: E402
+from experiments._stats import wilson  # noqa: E402
+from experiments._trials import QUORUM, TWINS  # noqa: E402
 
 PAPER_OBJECTS = ("pringles_can", "paper_towel_roll", "tape", "cleanser_bottle", "toy_airplane", "spray_bottle",
                  "mustard_bottle", "spam_can", "wooden_block", "pitcher", "mug")
@@ -101,14 +106,15 @@ def run_scene(key: str, name: str, scene: Scene, seed: int, twins: int, config: 
         rows = _rows(plan, A)
         timings = dict(plan=plan.timings.get("total", float("nan")))
         t = time.perf_counter()
-        truth = LiftTwin(robot, 0)
+        arm = (robot.joint_positions(), robot.T_world_base)
+        truth = LiftTwin(robot, 0, judged=True)
         true = truth.run(A)
         truth.close()
         timings["execution"] = time.perf_counter() - t
         t = time.perf_counter()
         ps = perceived_scene(obs.scene_depth(), obs.K, obs.T_world_camera, mask, plan.target, obj.material, obj.mu)
         timings["scene"] = time.perf_counter() - t
-        twin = PerceivedTwin(ps, TwinConfig(twins=twins, quorum=1, backend="c"))
+        twin = PerceivedTwin(ps, TwinConfig(twins=twins, quorum=1, backend="c"), arm=arm)
         t = time.perf_counter()
         lift = twin.run(A)
         timings["twin"] = time.perf_counter() - t
@@ -116,7 +122,7 @@ def run_scene(key: str, name: str, scene: Scene, seed: int, twins: int, config: 
         t = time.perf_counter()
         pull = PerceivedTwin(ps, TwinConfig(protocol="pull", backend="c")).run(A).pull
         timings["pull"] = time.perf_counter() - t
-        oracle = PerceivedTwin(oracle_scene(robot, 0), TwinConfig(twins=1, quorum=1, backend="c"))
+        oracle = PerceivedTwin(oracle_scene(robot, 0), TwinConfig(twins=1, quorum=1, backend="c"), arm=arm)
         orc = oracle.run(A)
         oracle.close()
         t = time.perf_counter()
@@ -135,6 +141,7 @@ def run_scene(key: str, name: str, scene: Scene, seed: int, twins: int, config: 
                 margin=float(hold.margin[i]), scales=[float(s) for s in hold.scales[i]],
                 twin=[bool(h) for h in lift.held[i]], twin_causes=lift.causes()[i],
                 twin_rise=[None if np.isnan(v) else round(float(v), 4) for v in lift.rise[i]],
+                twin_carried=[None if np.isnan(v) else round(float(v), 4) for v in lift.carried[i]],
                 pull=bool(pull[i]), oracle=bool(orc.held[i, 0]), oracle_cause=orc.causes()[i][0]))
     except EdgsError as exc:
         rec["error"] = f"{type(exc).__name__}: {exc}"
@@ -147,27 +154,29 @@ def run_scene(key: str, name: str, scene: Scene, seed: int, twins: int, config: 
 # ----------------------------------------------------------------------------- metrics
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson interval of a proportion k / n."""
-    if n == 0:
-        return float("nan"), float("nan")
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return float(c - h), float(c + h)
-
-
 def scores(pred: np.ndarray, truth: np.ndarray) -> dict:
-    """Precision, recall, agreement (with its 95% interval) and counts of a bool predictor."""
+    """Precision, recall, agreement (each with its 95% Wilson interval) and counts of a bool predictor."""
     tp, fp = int(np.sum(pred & truth)), int(np.sum(pred & ~truth))
     fn, tn = int(np.sum(~pred & truth)), int(np.sum(~pred & ~truth))
     n = tp + fp + fn + tn
     agree = tp + tn
-    return dict(precision=tp / (tp + fp) if tp + fp else float("nan"),
-                recall=tp / (tp + fn) if tp + fn else float("nan"),
+    return dict(precision=tp / (tp + fp) if tp + fp else float("nan"), precision_ci=wilson(tp, tp + fp),
+                recall=tp / (tp + fn) if tp + fn else float("nan"), recall_ci=wilson(tp, tp + fn),
                 agreement=agree / n if n else float("nan"), agreement_ci=wilson(agree, n),
                 passed=tp + fp, tp=tp, fp=fp, fn=fn, tn=tn, n=n)
+
+
+def culls(margin: np.ndarray, truth: np.ndarray, twin: np.ndarray) -> dict:
+    """The hold margin as a cull before the twin, per threshold: the share of candidates it drops (the
+    twin's rollouts saved), of those that hold in the execution it drops, and the twin's scores on what
+    it keeps (a candidate culled counts as failed)."""
+    out = {}
+    for t in MARGIN_THRESHOLDS:
+        keep = margin >= t
+        out[f"hold margin >= {t}"] = dict(dropped=float(1 - keep.mean()) if len(keep) else float("nan"),
+                                          held_dropped=float((~keep & truth).sum() / max(1, truth.sum())),
+                                          twin_after=scores(keep & twin, truth))
+    return out
 
 
 def auc(score: np.ndarray, truth: np.ndarray) -> float:
@@ -180,7 +189,7 @@ def auc(score: np.ndarray, truth: np.ndarray) -> float:
     return float(greater + 0.5 * ties)
 
 
-def summarise(records: list[dict], twins: int) -> dict:
+def summarise(records: list[dict]) -> dict:
     """Every predictor's scores over the executed candidates of ``records``."""
     cands = [c for r in records for c in r.get("candidates", []) if c.get("epsilon") is not None]
     truth = np.array([c["true"] for c in cands], bool)
@@ -207,6 +216,7 @@ def summarise(records: list[dict], twins: int) -> dict:
     p["perceived twin (nominal only, K=1)"] = out["twin_rules"]["K=1 q=1"]
     out["auc"] = dict(epsilon=auc(eps, truth), hold_margin=auc(margin, truth),
                       twin_pass_fraction=auc(held.mean(axis=1), truth))
+    out["culls"] = culls(margin, truth, held[:, :TWINS].sum(axis=1) >= QUORUM)
     return out
 
 
@@ -218,10 +228,37 @@ def table(summary: dict) -> str:
         lo, hi = s["agreement_ci"]
         lines.append(f"{name:48s}{s['passed']:>8d}{100 * s['precision']:>10.1f}%{100 * s['recall']:>7.1f}%"
                      f"{100 * s['agreement']:>10.1f}%  [{100 * lo:.1f}, {100 * hi:.1f}]")
+    for name, c in summary["culls"].items():
+        t = c["twin_after"]
+        lines.append(f"cull {name}: drops {100 * c['dropped']:.1f}% of the candidates, {100 * c['held_dropped']:.1f}% "
+                     f"of those that hold; then the twin: precision {100 * t['precision']:.1f}%, recall "
+                     f"{100 * t['recall']:.1f}%, agreement {100 * t['agreement']:.1f}%")
     a = summary["auc"]
     lines.append(f"AUC: epsilon {a['epsilon']:.3f}, hold margin {a['hold_margin']:.3f}, twin pass fraction "
                  f"{a['twin_pass_fraction']:.3f}")
     return "\n".join(lines)
+
+
+def merge(paths: list[str], out: str | None) -> dict:
+    """The summary of several runs' scenes (their results JSON, or a run's ``.partial`` journal)."""
+    runs, records = [], []
+    for path in paths:
+        text = Path(path).read_text()
+        if path.endswith(".partial"):
+            recs = [json.loads(line) for line in text.splitlines() if line.strip()]
+            runs.append(dict(path=Path(path).name, scenes=len(recs), partial=True))
+        else:
+            run = json.loads(text)
+            recs = run["scenes"]
+            runs.append(dict(path=Path(path).name, seed=run["seed"], poses=run["poses"], twins=run["twins"],
+                             scenes=len(recs)))
+        records += recs
+    summary = summarise(records)
+    print(table(summary))
+    result = dict(experiment="twin_agreement", merged=runs, summary=summary)
+    if out:
+        Path(out).write_text(json.dumps(result, indent=1))
+    return result
 
 
 def main(argv=None) -> dict:
@@ -233,7 +270,10 @@ def main(argv=None) -> dict:
                     help="planner samples per mode (PlannerConfig.num_candidates; 512 keeps the run short)")
     ap.add_argument("--quick", action="store_true", help="2 objects x 1 pose, 4 twins")
     ap.add_argument("--json", help="write the results here (resumes from PATH.partial)")
+    ap.add_argument("--merge", nargs="+", metavar="JSON", help="summarise these runs' scenes together (no run)")
     args = ap.parse_args(argv)
+    if args.merge:
+        return merge(args.merge, args.json)
     if args.seed < MIN_TUNING_SEED:
         ap.error(f"--seed {args.seed}: settings are chosen on tuning seeds ({MIN_TUNING_SEED} and up), never on "
                  "the protocol's test seeds")
@@ -262,7 +302,7 @@ def main(argv=None) -> dict:
         print(f"  [{i:2d}/{len(todo)}] {key:22s} {len(rec['candidates']):2d} candidates, {n_ok:2d} held "
               f"({rec['wall_s']:.0f} s, {(time.perf_counter() - start) / 60:.1f} min){' ' + rec['error'] if 'error' in rec else ''}",
               file=sys.stderr, flush=True)
-    summary = summarise(records, twins)
+    summary = summarise(records)
     print(table(summary))
     result = dict(experiment="twin_agreement", seed=args.seed, poses=args.poses, twins=twins, quick=args.quick,
                   planner_candidates=args.candidates,

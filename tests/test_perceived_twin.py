@@ -1,10 +1,12 @@
 """The perceived twin: verification in a world built from the observation alone (``verify.perceived_api``).
 
 References: the true execution's verdicts on ``power_grasp_action``'s known good power grasp of the
-chips can (it holds; the same grasp 20 cm higher closes on air), the same rollout with the twins run
-one at a time (a twin's verdict does not depend on the others in the batch), MuJoCo C against MJX
-on a fixed small batch, and the leak guard of ``test_protocol``: the true world corrupted after the
-frame is rendered leaves every verdict of the twin (and the plan) unchanged.
+chips can (it holds and is carried to the execution's place pose; the same grasp 20 cm higher closes
+on air), the execution's own carry (``sim.execute.carry_paths``: the place pose's offset), the same
+rollout with the twins run one at a time (a twin's verdict does not depend on the others in the
+batch), the rollouts run to the end against those stopped once the object is dropped, MuJoCo C
+against MJX on a fixed small batch, and the leak guard of ``test_protocol``: the true world corrupted
+after the frame is rendered leaves every verdict of the twin (and the plan) unchanged.
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ from leak_guard import corrupt_truth
 
 from edgs_jax import objects, pipeline
 from edgs_jax.dgcg import prepare_target
+from edgs_jax.errors import InputError
 from edgs_jax.planner import PlannerConfig
+from edgs_jax.protocol import CARRY_RISE, LIFT_HEIGHT, TRANSFER_DISTANCE
 from edgs_jax.sim import ObjectPlacement, Scene, settle_scene
 from edgs_jax.sim.execute import make_sim_robot
 from edgs_jax.sim.sensor import D435
@@ -28,12 +32,15 @@ from edgs_jax.verify.perceived import oracle_scene, perceived_scene
 from edgs_jax.verify.perceived_api import PerceivedTwin, PerceivedVerifier, TwinConfig
 from edgs_jax.verify.perceived_c import TwinRunnerC
 from edgs_jax.verify.perceived_model import twin_models
-from edgs_jax.verify.perceived_protocol import LiftCause, schedule
+from edgs_jax.verify.lift_twin import grasp_joints_fn
+from edgs_jax.verify.perceived_protocol import LiftCause, LiftSettings, carry_offsets, schedule, verdict
 from edgs_kernels.stomp import StompConfig
 from experiments import _trials as T
 
 MIN_BACKEND_AGREEMENT = 0.95  # share of (candidate, twin) verdicts MuJoCo C and MJX must share (issue 30)
 AIR = 0.2  # m the known grasp is raised to close on air
+PLACE_TOLERANCE = 1e-3  # m between the carry's end and the place pose (IK and forward kinematics agree)
+CARRIED_TOLERANCE = 0.03  # m the carried object's travel may differ from the hand's (it sits in the hand)
 FIELD_NODES = PlannerConfig().field_nodes
 # The pipeline test plans as test_protocol does (its compiled programs are shared), in 2 twins.
 CONFIG = PlannerConfig(num_candidates=1024, stomp=StompConfig(num_iterations=12, num_rollouts=8))
@@ -62,16 +69,71 @@ def _scene(can_world):
     return perceived_scene(obs.scene_depth(), obs.K, obs.T_world_camera, mask, target, "cardboard")
 
 
-def test_the_known_grasp_holds_in_the_perceived_twin_and_air_misses(can_world):
+def _arm(can_world):
+    robot = can_world[0]
+    return robot.joint_positions(), robot.T_world_base
+
+
+def _carry(can_world, actions, settings=LiftSettings(), timestep=SMALL_TWIN.physics.timestep):
+    q, T = _arm(can_world)
+    _, q_grasp, ok = (np.asarray(x, float) for x in grasp_joints_fn(settings.pregrasp_distance)(
+        np.asarray(actions, np.float32), np.asarray(q, np.float32), np.asarray(T, np.float32)))
+    assert ok.all()
+    return carry_offsets(q_grasp, T, settings, timestep)
+
+
+def test_the_known_grasp_holds_and_is_carried_to_the_place_pose_and_air_misses(can_world):
     _, _, _, _, good, air = can_world
-    twin = PerceivedTwin(_scene(can_world), TwinConfig(twins=4, quorum=1, backend="c"))
+    twin = PerceivedTwin(_scene(can_world), TwinConfig(twins=4, quorum=1, backend="c"), arm=_arm(can_world))
     result = twin.run(np.stack([good, air]))
     twin.close()
     assert result.success.tolist() == [True, False]
     assert result.passes[0] >= 1 and result.passes[1] == 0
     assert np.all(result.cause[1] == LiftCause.MISSED)  # the closed hand touches nothing in any twin
-    lifted = result.held[0]
-    assert np.all(result.rise[0, lifted] >= twin.config.lift.min_lift_fraction * twin.config.lift.lift)
+    lifted, s = result.held[0], twin.config.lift
+    assert np.all(result.rise[0, lifted] >= s.min_lift_fraction * s.lift)
+    # The object went where the hand went: up and over to the execution's place pose, not just up.
+    end = _carry(can_world, good[None])[0][0, -1]
+    np.testing.assert_allclose(result.carried[0, lifted], np.linalg.norm(end[:2]), atol=CARRIED_TOLERANCE)
+    np.testing.assert_allclose(result.rise[0, lifted], end[2], atol=CARRIED_TOLERANCE)
+
+
+def test_the_carry_is_the_executions_lift_and_transfer_to_the_place_pose(can_world):
+    good = can_world[4]
+    offsets, ok = _carry(can_world, good[None])
+    assert ok.all()
+    end = offsets[0, -1]
+    assert abs(np.linalg.norm(end[:2]) - TRANSFER_DISTANCE) < PLACE_TOLERANCE
+    assert abs(end[2] - (LIFT_HEIGHT + CARRY_RISE)) < PLACE_TOLERANCE
+    lift_only, _ = _carry(can_world, good[None], LiftSettings(transfer=0.0))
+    assert np.linalg.norm(lift_only[0, -1, :2]) < PLACE_TOLERANCE and abs(lift_only[0, -1, 2] - LIFT_HEIGHT) < PLACE_TOLERANCE
+    assert offsets.shape[1] > lift_only.shape[1]  # the transfer takes its own steps
+
+
+def test_an_object_lifted_but_not_carried_is_a_slip():
+    s = LiftSettings()
+    ones, rise = np.ones(2, bool), np.full(2, s.lift + CARRY_RISE)
+    ok, cause = verdict(~ones, ones, rise, np.array([s.transfer, 0.0]), ones, s)
+    assert ok.tolist() == [True, False] and cause[1] == LiftCause.SLIP
+
+
+def test_stopping_a_dropped_object_early_keeps_every_verdict_and_chunks_stop_at_the_first_pass(can_world):
+    _, _, _, _, good, air = can_world
+    low, open_hand = good.copy(), good.copy()
+    low[2] -= 0.02
+    open_hand[6:11] *= 0.3
+    actions = np.stack([air, good, low, open_hand])
+    runs = {}
+    for name, cfg in (("end", dataclasses.replace(SMALL_TWIN, lost_time=None)), ("stop", SMALL_TWIN),
+                      ("chunk", dataclasses.replace(SMALL_TWIN, chunk=1))):
+        twin = PerceivedTwin(_scene(can_world), cfg, arm=_arm(can_world))
+        runs[name] = twin.run(actions)
+        twin.close()
+    np.testing.assert_array_equal(runs["end"].cause, runs["stop"].cause)
+    assert runs["end"].success[1] and not runs["end"].success[0]
+    chunk = runs["chunk"]  # air fails, the good grasp passes, the last two are not run
+    np.testing.assert_array_equal(chunk.cause[:2], runs["end"].cause[:2])
+    assert np.all(chunk.cause[2:] == LiftCause.NOT_RUN) and not chunk.success[2:].any()
 
 
 def test_a_twins_verdict_does_not_depend_on_the_others_in_the_batch(can_world):
@@ -80,7 +142,7 @@ def test_a_twins_verdict_does_not_depend_on_the_others_in_the_batch(can_world):
     scene = _scene(can_world)
     cfg = SMALL_TWIN
     models = twin_models(scene, PerceivedTwin(scene, cfg).perturbations, cfg.physics)
-    sched = schedule(good[None], cfg.lift, cfg.physics.timestep)
+    sched = schedule(good[None], _carry(can_world, good[None])[0], cfg.lift, cfg.physics.timestep)
 
     def run(ms):
         runner = TwinRunnerC(ms, 1)
@@ -94,7 +156,8 @@ def test_a_twins_verdict_does_not_depend_on_the_others_in_the_batch(can_world):
         alone = run([m])
         for name in ("collided", "touching_closed", "touching_end"):
             assert both[name][k] == alone[name][0], name
-        np.testing.assert_array_equal(both["rise"][k], alone["rise"][0])
+        for name in ("rise", "carried"):
+            np.testing.assert_array_equal(both[name][k], alone[name][0])
 
 
 @pytest.mark.slow
@@ -109,7 +172,7 @@ def test_mujoco_c_and_mjx_agree_on_a_fixed_batch(can_world):
     scene = oracle_scene(robot, 0)
     verdicts = {}
     for backend in ("c", "mjx"):
-        twin = PerceivedTwin(scene, dataclasses.replace(SMALL_TWIN, backend=backend))
+        twin = PerceivedTwin(scene, dataclasses.replace(SMALL_TWIN, backend=backend), arm=_arm(can_world))
         verdicts[backend] = twin.run(actions).held
         twin.close()
     agree = np.mean(verdicts["c"] == verdicts["mjx"])
@@ -150,8 +213,7 @@ def test_run_request_plans_with_the_perceived_twin_that_never_reads_the_true_sce
 
 
 def test_the_perceived_twin_refuses_what_it_cannot_run(can_world):
-    robot, obs, mask, *_ = can_world
-    from edgs_jax.errors import InputError
+    robot, obs, mask, _, good, _ = can_world
 
     with pytest.raises(InputError, match="path"):
         pipeline.run_request(obs, mask=mask, robot=robot, verify="path", verify_world="perceived", execute=False)
@@ -159,4 +221,10 @@ def test_the_perceived_twin_refuses_what_it_cannot_run(can_world):
         pipeline.run_request(obs, mask=mask, robot=robot, twin=SMALL_TWIN, execute=False)
     with pytest.raises(InputError, match="quorum"):
         TwinConfig(twins=2, quorum=3)
+    with pytest.raises(InputError, match="chunk"):
+        TwinConfig(chunk=0)
+    with pytest.raises(InputError, match="arm"):
+        PerceivedTwin(_scene(can_world), SMALL_TWIN).run(good[None])
+    with pytest.raises(InputError, match="arm"):
+        PerceivedTwin(_scene(can_world), SMALL_TWIN, arm=(np.zeros(5), np.eye(4)))
     assert isinstance(PerceivedVerifier(obs, mask), PerceivedVerifier)  # nothing is built before a call

@@ -49,7 +49,7 @@ _ik_nearest = jax.jit(ur5_ik_nearest)
 
 __all__ = ["PALM_BOX", "MAX_JOINT_SPEED", "APPROACH_TIME", "TRANSFER_TIME", "TABLE_SLACK", "ExecutionRecord",
            "CollisionMonitor", "execute_grasp", "lift_trajectory", "approach_path", "joint_path", "sim_envelope",
-           "make_sim_robot", "time_path", "timed_leg", "SimTrace", "execute_in_sim", "RobotExecution", "execute_on_robot"]
+           "make_sim_robot", "time_path", "timed_leg", "carry_paths", "SimTrace", "execute_in_sim", "RobotExecution", "execute_on_robot"]
 
 
 def sim_envelope(T_world_base: np.ndarray, max_penetration: float) -> SafetyEnvelope:
@@ -380,22 +380,34 @@ def _execute(robot, plan, T_world_base, period, lift, squeeze, pregrasp_margin, 
     for command in (h, sq):
         robot.set_hand(command)
         robot.wait_until_settled()
-    T_base = np.asarray(T_world_base, float)
-    q0 = robot.joint_positions()
-    q1 = _flange_ik(T_base, q0, np.array([0.0, 0.0, lift]), f"the lifted pose {lift} m above the grasp")
+    lifting, carrying = carry_paths(T_world_base, robot.joint_positions(), lift, lift_time, transfer, period)
     phase("lift")
     say("execute", "lift")
-    robot.follow_trajectory(joint_path(np.stack([q0, q1]), lift_time, period), period)
+    robot.follow_trajectory(lifting, period)
     if transfer > 0:
-        q2 = place_joints(T_base, q1, transfer)
         phase("transfer")
         say("execute", f"transfer {transfer:.2f} m")
-        robot.follow_trajectory(timed_leg(np.stack([q1, q2]), TRANSFER_TIME, period), period)
+        robot.follow_trajectory(carrying, period)
     phase("hold")
     _hold(robot, hold_s)
     state = robot.hand_state()
     return RobotExecution(lifted=True, h=np.asarray(state.h), force=np.asarray(state.force),
                           seconds=time.perf_counter() - t0)
+
+
+def carry_paths(T_world_base, q_grasp, lift: float, lift_time: float, transfer: float,
+                period: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """The arm's joint paths after the closing, at spacing ``period``: (lift (T1, 6): ``lift`` m straight up
+    from joints q_grasp (6,) in ``lift_time`` s, rest to rest; transfer (T2, 6) to the place pose
+    (``place_joints``, ``TRANSFER_TIME`` s at least; None where ``transfer`` is 0)). Raises
+    UnreachableError where the lifted or the place pose has no IK solution."""
+    T_base = np.asarray(T_world_base, float)
+    q0 = np.asarray(q_grasp, float)
+    q1 = _flange_ik(T_base, q0, np.array([0.0, 0.0, lift]), f"the lifted pose {lift} m above the grasp")
+    lifting = joint_path(np.stack([q0, q1]), lift_time, period)
+    if not transfer > 0:
+        return lifting, None
+    return lifting, timed_leg(np.stack([q1, place_joints(T_base, q1, transfer)]), TRANSFER_TIME, period)
 
 
 MAX_PLACE_STEP = 1.5  # rad: a place pose whose joints lie further from the lifted ones is another IK branch

@@ -21,11 +21,9 @@ import numpy as np
 
 from edgs_jax.drivers.interface import HandState, Robot
 from edgs_jax.errors import DriverError, InputError, SafetyEnvelopeError, UnreachableError
-from edgs_jax.protocol import LIFT_HEIGHT, TRANSFER_DISTANCE
+from edgs_jax.protocol import LIFT_FRACTION, LIFT_HEIGHT, TRANSFER_DISTANCE, TRANSFER_FRACTION
 from edgs_jax.sim.execute import ExecutionRecord, execute_on_robot, robot_touches
 
-LIFT_FRACTION = 0.8  # the target must rise this share of the lift
-TRANSFER_FRACTION = 0.8  # and travel this share of the transfer, horizontally
 OFF_TABLE_Z = -0.05  # m: an object whose centre is below this left the table
 
 

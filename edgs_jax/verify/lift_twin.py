@@ -22,7 +22,11 @@ as a collision). ``run_plan`` closes that gap for a planned motion: the
 arm starts at ``q_current`` and follows the whole timed path (transfer and
 approach, ``sim.time_path``) as ``sim.execute_in_sim`` does
 (the planner's ``path_check``: it runs after motion planning, on the top 3).
-The hold is the execution's (``HOLD_TIME``, 2 s).
+The hold is the execution's (``HOLD_TIME``, 2 s). ``judged=True`` runs each
+candidate as the protocol's execution does instead (``sim.world.judged_execution``:
+``execute_on_robot``'s closing until the hand settles, the lift, the transfer to the
+place pose, the hold, and the world's judge), from the arm at rest at the pre-grasp
+(the timed path's transfer leg there is 2 s at rest).
 It needs what the scene holds: the objects' meshes, masses and friction,
 i.e. a physics model of the world; the planner's own model is the depth
 image.
@@ -33,6 +37,7 @@ from __future__ import annotations
 import functools
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -44,6 +49,7 @@ from edgs_jax.planner.config import PlannerConfig
 from edgs_jax.protocol import ACTION_DIM, HOLD_TIME, LIFT_HEIGHT, PREGRASP_MARGIN, shift_bend
 from edgs_jax.sim.execute import APPROACH_TIME, CollisionMonitor, execute_grasp, time_path, timed_leg
 from edgs_jax.sim.robot import SimRobot
+from edgs_jax.sim.world import judged_execution
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,8 +78,20 @@ class LiftResult:
                 for s, c, r in zip(self.success, self.cause, self.rise)]
 
 
+class _Plan(NamedTuple):
+    """What ``execute_on_robot`` reads of a plan: joint waypoints (W, 6), the approach's start, the action (12,)."""
+
+    trajectory: np.ndarray
+    approach_index: int
+    action: np.ndarray
+
+
 @functools.cache
-def _grasp_joints_fn(distance: float):
+def grasp_joints_fn(distance: float):
+    """``dgr.grasp_joints`` at pre-grasp ``distance`` m, jitted (cached per distance)."""
+    from edgs_jax.arm_model import ur5_capsules
+
+    ur5_capsules(with_hand=False)  # built here, outside any trace (the IK's table check reads it under vmap)
     return jax.jit(lambda a, q, T: grasp_joints(a, q, T, distance))
 
 
@@ -89,7 +107,7 @@ class LiftTwin:
     def __init__(self, robot: SimRobot, target: int, q_current=None, lift: float = LIFT_HEIGHT,
                  hold: float = HOLD_TIME,
                  close_time: float = 1.0, lift_time: float = 1.0, min_lift_fraction: float = 0.8,
-                 pregrasp_distance: float = PlannerConfig().pregrasp_distance):
+                 pregrasp_distance: float = PlannerConfig().pregrasp_distance, judged: bool = False):
         n_obj = len(robot.built.object_body)
         if not 0 <= target < n_obj:
             raise InputError(f"target must index one of the scene's {n_obj} objects, got {target}")
@@ -107,7 +125,7 @@ class LiftTwin:
         self.twin.envelope = robot.envelope
         self.target, self.lift, self.hold = target, lift, hold
         self.close_time, self.lift_time, self.min_lift_fraction = close_time, lift_time, min_lift_fraction
-        self.pregrasp_distance = pregrasp_distance
+        self.pregrasp_distance, self.judged = pregrasp_distance, bool(judged)
         self._target_geoms = self.twin.object_geoms(target)
 
     def close(self) -> None:
@@ -127,7 +145,7 @@ class LiftTwin:
         success, rise, cause = np.zeros(k, bool), np.full(k, np.nan), np.full(k, "", dtype=object)
         if k == 0:
             return LiftResult(success, rise, cause.astype(str), time.perf_counter() - t0)
-        q_pre, q_grasp, ok = (np.asarray(x) for x in _grasp_joints_fn(float(self.pregrasp_distance))(
+        q_pre, q_grasp, ok = (np.asarray(x) for x in grasp_joints_fn(float(self.pregrasp_distance))(
             jnp.asarray(actions, jnp.float32), jnp.asarray(self.q_current, jnp.float32),
             jnp.asarray(self.twin.T_world_base, jnp.float32)))
         for i in range(k):
@@ -164,6 +182,14 @@ class LiftTwin:
         placed(r)
         if placed.hits:  # placed touching the table or a neighbour: the transfer would hit it
             return "collision", np.nan
+        if self.judged:
+            plan = _Plan(trajectory=np.stack([q_pre, q_pre, q_grasp]), approach_index=2,
+                         action=np.concatenate([np.zeros(6), h]))
+            try:
+                rec = judged_execution(r, plan, self.target, lift=self.lift)
+            except EdgsError as exc:  # what the judge does not name (it names safety, ik, driver)
+                return type(exc).__name__, np.nan
+            return rec.cause, rec.lift_height
         return self._simulate(timed_leg(np.stack([q_pre, q_grasp]), APPROACH_TIME, r.control_period), h)
 
     def _simulate(self, path: np.ndarray, h: np.ndarray) -> tuple[str, float]:

@@ -1,6 +1,7 @@
 """``PerceivedTwin``: the planner's verifier in a world built from the observation alone.
 
-    twin = PerceivedTwin.from_observation(depth, K, T_world_camera, mask, target, material="plastic")
+    twin = PerceivedTwin.from_observation(depth, K, T_world_camera, mask, target, material="plastic",
+                                          arm=(q_current, T_world_base))
     success = twin(actions)          # (k, 12) world actions -> (k,) bool: held in >= quorum of K twins
     result = twin.run(actions)       # per-twin verdicts, causes, rises, pass counts
 
@@ -8,8 +9,9 @@ The world: ``perceived.perceived_scene`` (target body from the planner's
 completed shape, table from the plane fit, neighbours from the depth image),
 K twins of it (``TwinConfig.twins``; the first unperturbed, the others drawn
 by ``perceived_model.sample_perturbations`` from ``seed``). Protocols:
-"lift" (``perceived_protocol``: approach, close, lift, optional transfer,
-hold, judged as ``sim.execute_grasp`` judges), "pull" (DexGraspBench's six
+"lift" (``perceived_protocol``: approach, close, lift, the transfer to the
+execution's place pose, hold, judged as ``sim.world`` judges; the carry is the
+arm's: its joints and base calibration, ``arm``, give the IK branches and paths), "pull" (DexGraspBench's six
 pulls, ``verify_candidates``, on the perceived target alone, unperturbed),
 "both" (a candidate must pass each). Backends: "c" (MuJoCo C rollout,
 threads), "mjx" (MJX, vmap over candidates x twins), "auto" (MJX on an
@@ -28,8 +30,9 @@ from edgs_jax.errors import InputError
 from edgs_jax.verify.api import default_backend, verify_candidates
 from edgs_jax.verify.model import check_actions
 from edgs_jax.verify.perceived import PerceivedScene, perceived_scene
+from edgs_jax.verify.perceived_c import LOST_TIME
 from edgs_jax.verify.perceived_model import TwinSettings, sample_perturbations, twin_models
-from edgs_jax.verify.perceived_protocol import CAUSE_NAMES, LiftSettings, schedule, verdict
+from edgs_jax.verify.perceived_protocol import CAUSE_NAMES, LiftCause, LiftSettings, carry_offsets, schedule, verdict
 
 PROTOCOLS = ("lift", "pull", "both")
 
@@ -39,7 +42,9 @@ class TwinConfig:
     """Settings of a ``PerceivedTwin``: twins K and quorum q (a candidate passes where it holds in at
     least q of the K; chosen on tuning seeds, ``experiments/twin_agreement.py``), the perturbations'
     seed, protocol ("lift", "pull", "both"), backend ("auto", "c", "mjx"), MuJoCo C threads (None:
-    all cores), the twin's physics and the lift protocol's timeline."""
+    all cores) and its early stop of a dropped object (``perceived_c.LOST_TIME``; None: off), chunk (None:
+    every candidate at once; n: in the given (ranked) order n at a time, stopping after the first n that
+    hold one which passes, the rest not run), the twin's physics and the lift protocol's timeline."""
 
     twins: int = 4  # K and q chosen on tuning seeds (experiments/_trials.TWINS, QUORUM)
     quorum: int = 1
@@ -47,6 +52,8 @@ class TwinConfig:
     protocol: str = "lift"
     backend: str = "auto"
     nthread: int | None = None
+    lost_time: float | None = LOST_TIME
+    chunk: int | None = None
     physics: TwinSettings = field(default_factory=TwinSettings)
     lift: LiftSettings = field(default_factory=LiftSettings)
 
@@ -57,6 +64,8 @@ class TwinConfig:
             raise InputError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         if self.backend not in ("auto", "c", "mjx"):
             raise InputError(f"backend must be 'auto', 'c' or 'mjx', got {self.backend!r}")
+        if self.chunk is not None and self.chunk < 1:
+            raise InputError(f"chunk must be None or >= 1 candidates, got {self.chunk}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +74,7 @@ class TwinResult:
 
     success: (k,) bool, the config's verdict; passes: (k,) twins that held it (lift); held: (k, K)
     bool; cause: (k, K) int8 ``perceived_protocol.LiftCause``; rise: (k, K) m (NaN where not lifted);
+    carried: (k, K) m the object's horizontal travel (NaN where not lifted);
     pull: (k,) bool DexGraspBench's pulls on the perceived target (None unless asked for);
     seconds; backend.
     """
@@ -74,6 +84,7 @@ class TwinResult:
     held: np.ndarray | None
     cause: np.ndarray | None
     rise: np.ndarray | None
+    carried: np.ndarray | None
     pull: np.ndarray | None
     seconds: float
     backend: str
@@ -95,6 +106,7 @@ class TwinResult:
                 rec["causes"] = causes[i]
             if self.rise is not None:
                 rec["rise_m"] = [None if not np.isfinite(r) else float(r) for r in self.rise[i]]
+                rec["carried_m"] = [None if not np.isfinite(r) else float(r) for r in self.carried[i]]
             if self.pull is not None:
                 rec["pull"] = bool(self.pull[i])
             out.append(rec)
@@ -123,10 +135,13 @@ def perceived_object(scene: PerceivedScene) -> tuple[PerceivedObject, np.ndarray
 
 
 class PerceivedTwin:
-    """A verifier built from one observation (see the module docstring). scene: a ``PerceivedScene``."""
+    """A verifier built from one observation (see the module docstring). scene: a ``PerceivedScene``;
+    arm: (q_current (6,) rad, T_world_base (4, 4)), the arm's joints now and its base calibration (the
+    carry's IK branches and paths; needed by the "lift" protocol)."""
 
-    def __init__(self, scene: PerceivedScene, config: TwinConfig = TwinConfig()):
+    def __init__(self, scene: PerceivedScene, config: TwinConfig = TwinConfig(), arm=None):
         self.scene, self.config = scene, config
+        self.arm = None if arm is None else _check_arm(arm)
         self.backend = default_backend() if config.backend == "auto" else config.backend
         self.perturbations = sample_perturbations(scene, config.twins, config.seed)
         self._runner = None
@@ -134,11 +149,11 @@ class PerceivedTwin:
 
     @classmethod
     def from_observation(cls, depth, K, T_world_camera, mask, target, material: str | None = None,
-                         mu: float | None = None, config: TwinConfig = TwinConfig()) -> PerceivedTwin:
+                         mu: float | None = None, config: TwinConfig = TwinConfig(), arm=None) -> PerceivedTwin:
         """The twin of one observation: depth (H, W) m (the planner's, robot pixels removed), K (3, 3),
         T_world_camera (4, 4), the target mask (H, W) bool, the planner's ``dgcg.Target`` of it, RERE's
-        material class and friction (see ``perceived.perceived_scene``)."""
-        return cls(perceived_scene(depth, K, T_world_camera, mask, target, material, mu), config)
+        material class and friction (see ``perceived.perceived_scene``), the arm (see the class)."""
+        return cls(perceived_scene(depth, K, T_world_camera, mask, target, material, mu), config, arm)
 
     def _lift_runner(self):
         if self._runner is None:
@@ -146,7 +161,7 @@ class PerceivedTwin:
                 from edgs_jax.verify.perceived_c import TwinRunnerC
 
                 self._runner = TwinRunnerC(twin_models(self.scene, self.perturbations, self.config.physics),
-                                           self.config.nthread)
+                                           self.config.nthread, self.config.lost_time)
             else:
                 from edgs_jax.verify.perceived_mjx import TwinRunnerMjx
 
@@ -171,15 +186,13 @@ class PerceivedTwin:
             raise InputError(f"actions must be (k, 12) world actions, got shape {A.shape}")
         if len(A) == 0:
             empty = np.zeros(0, bool)
-            return TwinResult(empty, None, None, None, None, None, 0.0, self.backend)
+            return TwinResult(empty, None, None, None, None, None, None, 0.0, self.backend)
         A = check_actions(A)
         cfg, k = self.config, len(A)
         success = np.ones(k, bool)
-        passes = held = cause = rise = pull = None
+        passes = held = cause = rise = carried = pull = None
         if cfg.protocol in ("lift", "both"):
-            obs = self._lift_runner().run(schedule(A, cfg.lift, cfg.physics.timestep), cfg.lift)
-            ok, why = verdict(obs["collided"], obs["touching_closed"], obs["rise"], obs["touching_end"], cfg.lift)
-            held, cause, rise = ok.reshape(k, -1), why.reshape(k, -1), obs["rise"].reshape(k, -1)
+            held, cause, rise, carried = self._lift(A)
             passes = held.sum(axis=1)
             success &= passes >= cfg.quorum
         if cfg.protocol in ("pull", "both"):
@@ -188,8 +201,49 @@ class PerceivedTwin:
             obj, T = self._pull
             pull = verify_candidates(A, obj, T, backend=self.backend, nthread=cfg.nthread).success
             success &= pull
-        return TwinResult(success=success, passes=passes, held=held, cause=cause, rise=rise, pull=pull,
-                          seconds=time.perf_counter() - t0, backend=self.backend)
+        return TwinResult(success=success, passes=passes, held=held, cause=cause, rise=rise, carried=carried,
+                          pull=pull, seconds=time.perf_counter() - t0, backend=self.backend)
+
+    def _lift(self, A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(held (k, K) bool, cause (k, K) int8, rise (k, K) m, carried (k, K) m) of the lift protocol on actions
+        A (k, 12); the candidates the arm cannot carry (no IK) are not simulated, nor (``chunk``) those after the
+        first chunk where one passes."""
+        if self.arm is None:
+            raise InputError("the lift protocol needs the arm (PerceivedTwin(..., arm=(q_current, T_world_base))): "
+                             "the carry follows the arm's own IK branches and paths")
+        from edgs_jax.verify.lift_twin import grasp_joints_fn
+
+        cfg, (q_current, T_world_base) = self.config, self.arm
+        _, q_grasp, ok = (np.asarray(x) for x in grasp_joints_fn(float(cfg.lift.pregrasp_distance))(
+            np.asarray(A, np.float32), np.asarray(q_current, np.float32), np.asarray(T_world_base, np.float32)))
+        carry, carried = carry_offsets(q_grasp.astype(np.float64), T_world_base, cfg.lift, cfg.physics.timestep)
+        run = np.flatnonzero(ok.astype(bool) & carried)
+        K = cfg.twins
+        held, rise, moved = np.zeros((len(A), K), bool), np.full((len(A), K), np.nan), np.full((len(A), K), np.nan)
+        cause = np.full((len(A), K), LiftCause.UNREACHABLE, np.int8)
+        cause[run] = LiftCause.NOT_RUN
+        for rows in np.split(run, np.arange(cfg.chunk, len(run), cfg.chunk)) if cfg.chunk else [run]:
+            if not len(rows):
+                continue
+            obs = self._lift_runner().run(schedule(A[rows], carry[rows], cfg.lift, cfg.physics.timestep), cfg.lift)
+            ok_run, why = verdict(obs["collided"], obs["touching_closed"], obs["rise"], obs["carried"],
+                                  obs["touching_end"], cfg.lift)
+            held[rows], cause[rows] = ok_run.reshape(-1, K), why.reshape(-1, K)
+            rise[rows], moved[rows] = obs["rise"].reshape(-1, K), obs["carried"].reshape(-1, K)
+            if cfg.chunk and (held[rows].sum(axis=1) >= cfg.quorum).any():
+                break
+        return held, cause, rise, moved
+
+
+def _check_arm(arm) -> tuple[np.ndarray, np.ndarray]:
+    """(q (6,), T (4, 4)) float64 of an ``arm`` pair, or a clear error."""
+    try:
+        q, T = (np.asarray(a, dtype=np.float64) for a in arm)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"arm must be a pair (q_current (6,), T_world_base (4, 4)), got {arm!r}") from exc
+    if q.shape != (6,) or T.shape != (4, 4) or not (np.all(np.isfinite(q)) and np.all(np.isfinite(T))):
+        raise InputError(f"arm must be finite (q_current (6,), T_world_base (4, 4)), got shapes {q.shape}, {T.shape}")
+    return q, T
 
 
 class PerceivedVerifier:
@@ -197,21 +251,23 @@ class PerceivedVerifier:
 
     Built from what the system sees only: the observation's depth image (the robot's pixels removed,
     ``Observation.scene_depth``), its camera, the target mask (RERE's), the material class and friction
-    after grounding. The planner's completed target (``dgcg.prepare_target`` with the planner's
-    ``field_nodes``: the same field the planner builds from the same inputs) and the twin are made on
-    the first call, so a plan that verifies nothing costs nothing. ``results`` keeps every
-    ``TwinResult``; ``seconds`` the time spent (the first call's build included); ``path_check`` is
-    None (the perceived twin has no arm: the "path" protocol needs the true scene).
+    after grounding, the arm's joints and base calibration (``arm``, as ``PerceivedTwin``). The planner's
+    completed target (``dgcg.prepare_target`` with the planner's ``field_nodes``: the same field the
+    planner builds from the same inputs) and the twin are made on the first call, so a plan that verifies
+    nothing costs nothing. ``results`` keeps every ``TwinResult``; ``seconds`` the time spent (the first
+    call's build included); ``path_check`` is None (the perceived twin has no arm model, only its carry:
+    the "path" protocol needs the true scene).
     """
 
     path_check = None
 
     def __init__(self, observation, mask, material: str | None = None, mu: float | None = None,
-                 config: TwinConfig = TwinConfig(), field_nodes: int = 40):
+                 config: TwinConfig = TwinConfig(), field_nodes: int = 40, arm=None):
         self.depth = np.asarray(observation.scene_depth(), dtype=np.float64)
         self.K, self.T_world_camera = np.asarray(observation.K), np.asarray(observation.T_world_camera)
         self.mask = np.asarray(mask, bool)
         self.material, self.mu, self.config, self.field_nodes = material, mu, config, int(field_nodes)
+        self.arm = arm
         self.twin: PerceivedTwin | None = None
         self.results: list[TwinResult] = []
         self.seconds = 0.0
@@ -223,7 +279,7 @@ class PerceivedVerifier:
 
             target = prepare_target(self.depth, self.K, self.T_world_camera, self.mask, None, self.field_nodes)
             self.twin = PerceivedTwin.from_observation(self.depth, self.K, self.T_world_camera, target.mask, target,
-                                                       self.material, self.mu, self.config)
+                                                       self.material, self.mu, self.config, self.arm)
         return self.twin
 
     def __call__(self, actions) -> np.ndarray:

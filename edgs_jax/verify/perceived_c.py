@@ -4,9 +4,11 @@ Environments are candidate-major: environment ``e`` is candidate ``e // K``
 in twin ``e % K`` (K perturbed twins, one ``TwinModel`` each; rollout takes
 one model per environment). The run goes phase by phase (approach, close,
 carry), each in open-loop segments of at most ``SEGMENT_STEPS`` steps;
-between phases the environments whose verdict is already fixed (a touch of
-the table or a neighbour on the approach, no touch of the object after
-closing) stop. The contact sensors of the twin (hand subtree against the
+the environments whose verdict is already fixed stop: a touch of the table
+or a neighbour on the approach, no touch of the object after closing, and
+(``lost_time``) a hand that has touched nothing of the object for that long
+during the carry (it dropped it: a slip; the object's rise and travel are
+where it was then). The contact sensors of the twin (hand subtree against the
 world body's geoms / the object) give the touches at every step.
 
 Each rollout call starts the constraint solver cold (rollout returns no
@@ -31,6 +33,7 @@ _S = mujoco.mjtState
 _CONTROL = int(_S.mjSTATE_CTRL | _S.mjSTATE_MOCAP_POS | _S.mjSTATE_MOCAP_QUAT)  # the base pose: not in FULLPHYSICS
 _FULL = int(_S.mjSTATE_FULLPHYSICS)
 SEGMENT_STEPS = 125  # steps per rollout call (bounds the state trajectories it returns)
+LOST_TIME = 0.1  # s without a touch of the object during the carry after which a rollout stops as a slip
 
 
 def servo_ctrl(twin, h: np.ndarray) -> np.ndarray:
@@ -64,14 +67,17 @@ def initial_state(twin, data: mujoco.MjData, base: np.ndarray, h0: np.ndarray) -
 
 
 class TwinRunnerC:
-    """Thread pool and, per twin, per-thread MjData for K twins of one scene (equal size signatures)."""
+    """Thread pool and, per twin, per-thread MjData for K twins of one scene (equal size signatures);
+    lost_time: s (None: every rollout runs to the end; see the module docstring)."""
 
-    def __init__(self, twins, nthread: int | None = None):
+    def __init__(self, twins, nthread: int | None = None, lost_time: float | None = LOST_TIME):
         if not twins:
             raise InputError("TwinRunnerC needs at least one twin model")
         if any(t.sensor_static < 0 or t.sensor_target < 0 for t in twins):
             raise InputError("the MuJoCo C runner needs twins built with sensors=True")
-        self.twins = tuple(twins)
+        if lost_time is not None and not lost_time > 0:
+            raise InputError(f"lost_time must be positive or None, got {lost_time}")
+        self.twins, self.lost_time = tuple(twins), lost_time
         self.nthread = max(1, int(nthread or os.cpu_count() or 1))
         # One set of MjData per twin: a rollout of twin k on an MjData made for twin j != k went wrong
         # (the hand touched the table on the approach in the second twin only; in MuJoCo 3.17 an MjData
@@ -96,21 +102,24 @@ class TwinRunnerC:
         return self._variants[key]
 
     def run(self, sched: Schedule, settings: LiftSettings) -> dict:
-        """Per environment (N K,) observations: collided, touching_closed, rise (m), touching_end (bool)."""
+        """Per environment (N K,) observations: collided, touching_closed, rise (m), carried (m, horizontal),
+        touching_end (bool)."""
         K, n = len(self.twins), len(sched.base)
         t0 = self.twins[0]
         cand, twin_of = np.repeat(np.arange(n), K), np.tile(np.arange(K), n)
         ph, E = sched.phases, n * K
         states = np.stack([initial_state(self.twins[k], self.datas[k][0], sched.base[i], sched.h0[i])
                            for i, k in zip(cand, twin_of)])
-        z0 = np.array([self.twins[k].pose0[2] for k in twin_of])
+        p0 = np.array([self.twins[k].pose0[:3] for k in twin_of])
         target = servo_ctrl(t0, sched.h)  # (N, T, 6): the same ranges in every twin
         s = t0.settings
         ratchet = Ratchet(E, t0.servo_kp, t0.servo_force, s.hold_force_factor, s.hold_stiffness)
         updates = ratchet_updates(ph, s.ratchet_period, s.timestep)
         q_adr = 1 + t0.driver_qpos  # FULLPHYSICS: [time, qpos, ...]
         collided, touching, touching_end = np.zeros(E, bool), np.zeros(E, bool), np.zeros(E, bool)
-        rise = np.full(E, np.nan)
+        rise, carried = np.full(E, np.nan), np.full(E, np.nan)
+        untouched = np.zeros(E, int)  # steps since the hand last touched the object (the carry)
+        lost_steps = np.inf if self.lost_time is None else max(1, int(round(self.lost_time / s.timestep)))
         alive = np.arange(E)
         for s0, s1 in segments(ph, updates, SEGMENT_STEPS):
             if not len(alive):
@@ -140,9 +149,19 @@ class TwinRunnerC:
                 alive = rows[t]
             elif s1 in updates:
                 ratchet.update(rows, out[:, -1, q_adr], target[cand[rows], s1 - 1])
-            if s1 == ph.total:
-                a = 1 + t0.object_qpos
-                finite = np.all(np.isfinite(states[rows]), axis=1)
-                rise[rows] = np.where(finite, states[rows, a + 2] - z0[rows], np.nan)
-                touching_end[rows] = sens[:, -1, t0.sensor_target] > 0
-        return dict(collided=collided, touching_closed=touching | collided, rise=rise, touching_end=touching_end)
+            done = np.full(len(rows), s1 == ph.total)
+            if s0 >= ph.approach + ph.close:
+                touch = sens[:, :, t0.sensor_target] > 0  # (rows, S)
+                last = np.where(touch.any(axis=1), s1 - s0 - 1 - np.argmax(touch[:, ::-1], axis=1), -1)
+                untouched[rows] = np.where(last >= 0, s1 - s0 - 1 - last, untouched[rows] + s1 - s0)
+                done |= untouched[rows] >= lost_steps
+            if done.any():
+                end, a = rows[done], 1 + t0.object_qpos
+                finite = np.all(np.isfinite(states[end]), axis=1)
+                moved = states[end, a:a + 3] - p0[end]
+                rise[end] = np.where(finite, moved[:, 2], np.nan)
+                carried[end] = np.where(finite, np.linalg.norm(moved[:, :2], axis=1), np.nan)
+                touching_end[end] = sens[done, -1, t0.sensor_target] > 0
+                alive = np.setdiff1d(alive, end)
+        return dict(collided=collided, touching_closed=touching | collided, rise=rise, carried=carried,
+                    touching_end=touching_end)

@@ -116,7 +116,7 @@ class TwinRunnerMjx:
     # -- traced, one environment -------------------------------------------------------------------
 
     def _one(self, mx, qpos0, base, root, target, flags):
-        """(collided, touching_closed, z_end, touching_end, finite) of one environment: base (7,) the hand
+        """(collided, touching_closed, pos_end (3,), touching_end, finite) of one environment: base (7,) the hand
         base's pose, root (T, 3) m the root's targets, target (T, 6) rad the hand servos', flags (T, 5)
         bool: approach, observe, update, lock_all, close_end."""
         mjx, t0 = self.mjx, self.twins[0]
@@ -165,9 +165,9 @@ class TwinRunnerMjx:
             return (d, mask, floor, qmax, collided, touch_closed, touching), None
 
         (d, _, _, _, collided, touch_closed, touch_end), _ = jax.lax.scan(step, carry0, (root, target, flags))
-        z = d.qpos[t0.object_qpos + 2]
+        pos = d.qpos[t0.object_qpos:t0.object_qpos + 3]
         finite = jnp.all(jnp.isfinite(d.qpos))
-        return collided, touch_closed, z, touch_end, finite
+        return collided, touch_closed, pos, touch_end, finite
 
     # -- host side ---------------------------------------------------------------------------------
 
@@ -195,8 +195,10 @@ class TwinRunnerMjx:
         with _config():
             out = self._fn(self.stacked, jnp.asarray(qpos, jnp.float32), jnp.asarray(sched.base, jnp.float32),
                            jnp.asarray(sched.root, jnp.float32), jnp.asarray(target, jnp.float32), jnp.asarray(flags))
-        collided, touch_closed, z, touch_end, finite = (np.asarray(x).T.reshape(-1) for x in out)  # (n K,)
-        z0 = np.tile([tw.pose0[2] for tw in self.twins], n)
-        rise = np.where(finite & touch_closed & ~collided, z - z0, np.nan)
+        collided, touch_closed, touch_end, finite = (np.asarray(out[i]).T.reshape(-1) for i in (0, 1, 3, 4))  # (n K,)
+        moved = np.swapaxes(np.asarray(out[2]), 0, 1).reshape(-1, 3) - np.tile([tw.pose0[:3] for tw in self.twins], (n, 1))
+        kept = finite & touch_closed & ~collided
+        rise = np.where(kept, moved[:, 2], np.nan)
+        carried = np.where(kept, np.linalg.norm(moved[:, :2], axis=1), np.nan)
         return dict(collided=collided.astype(bool), touching_closed=touch_closed.astype(bool) | collided.astype(bool),
-                    rise=rise, touching_end=touch_end.astype(bool))
+                    rise=rise, carried=carried, touching_end=touch_end.astype(bool))

@@ -1,9 +1,9 @@
 """The perceived twin's lift protocol: the execution's timeline as precomputed per-step inputs, and its verdict.
 
 For each 12-D action ``[p, rotvec, h]`` (world; the hand root's pose and
-grasp configuration) the floating hand (``perceived_model``) follows what
-``sim.execute_grasp`` does after the arm reached the pre-grasp (as
-``twin.LiftTwin``):
+grasp configuration) the floating hand (``perceived_model``) follows what the
+protocol's execution (``sim.execute.execute_on_robot``) does after the arm reached
+the pre-grasp:
 
 1. settle ``settle_time`` s: the hand at the pre-grasp (``pregrasp_distance``
    m back along minus the palm normal, ``dgr.pregrasp_actions``), pre-shaped
@@ -14,17 +14,23 @@ grasp configuration) the floating hand (``perceived_model``) follows what
    rest there (``SimRobot.settle_time``);
 3. close ``close_time`` s: the servo targets move to h at ``HAND_MAX_RATE``
    (h per s), at half time to h + ``SQUEEZE`` on the bending DOFs (clipped);
-4. lift ``lift`` m straight up in ``lift_time`` s (cosine), ``arm_settle`` s;
-5. optionally a transfer: ``transfer`` m along the horizontal
-   ``transfer_direction`` in ``transfer_time`` s (cosine: at the arm's speed of
-   a timed transfer, ``execution.TRANSFER_TIME``), ``arm_settle`` s;
-6. hold ``hold`` s.
+4. the carry, the arm's own joint paths after the closing (``sim.execute.carry_paths``:
+   ``lift`` m straight up in ``lift_time`` s, then ``transfer`` m to the place pose the
+   execution chooses, ``CARRY_RISE`` higher, timed as its transfer), each followed by
+   ``arm_settle`` s; the flange's positions by forward kinematics (the hand keeps the
+   candidate's orientation: the twin's root only translates). Every carry is padded at
+   the place pose to the longest the execution can take (a transfer leg of
+   ``MAX_PLACE_STEP`` rad at ``MAX_JOINT_SPEED``), so a candidate's timeline does not
+   depend on the others in its batch (a shorter carry holds up to 0.4 s longer);
+5. hold ``hold`` s.
 
-The verdict is ``execute_grasp``'s: "collision" where the hand touches the
-table or a neighbour during stages 1-2 (the arm following its trajectory),
-"missed" where it does not touch the object at the end of stage 3, "slip"
-where the object did not rise by ``min_lift_fraction`` of the lift or the
-hand no longer touches it at the end, else success. The hand root's path
+The verdict is the execution's (``sim.world.judged_execution``): "collision" where the
+hand touches the table or a neighbour during stages 1-2 (the arm following its
+trajectory), "missed" where it does not touch the object at the end of stage 3, "slip"
+where the object did not rise by ``min_lift_fraction`` of the lift, travel
+``min_carry_fraction`` of the transfer horizontally, or the hand no longer touches it at
+the end, "unreachable" where the arm has no IK solution for the grasp, the lifted or the
+place pose (not simulated), else success. The hand root's path
 (its servo targets in the frame of its base, the pre-grasp pose) and the
 hand's servo targets for every step are computed here once per candidate,
 so a whole run is an open-loop rollout.
@@ -41,13 +47,14 @@ from scipy.spatial.transform import Rotation
 
 from edgs_jax.errors import InputError
 from edgs_jax.planner.config import PlannerConfig
-from edgs_jax.protocol import HOLD_TIME, LIFT_HEIGHT, PREGRASP_MARGIN, SQUEEZE, TRANSFER_DISTANCE, shift_bend
-from edgs_jax.sim.execute import APPROACH_TIME, TRANSFER_TIME
+from edgs_jax.protocol import (HOLD_TIME, LIFT_FRACTION, LIFT_HEIGHT, PREGRASP_MARGIN, SQUEEZE, TRANSFER_DISTANCE,
+                               TRANSFER_FRACTION, shift_bend)
+from edgs_jax.sim.execute import APPROACH_TIME
 from edgs_jax.sim.robot import HAND_MAX_RATE
 from edgs_jax.verify.model import check_actions
 
-__all__ = ["CAUSE_NAMES", "TRANSFER_DISTANCE", "LiftCause", "LiftSettings", "Phases", "Ratchet", "Schedule", "phases",
-           "ratchet_updates", "schedule", "verdict"]
+__all__ = ["CAUSE_NAMES", "TRANSFER_DISTANCE", "LiftCause", "LiftSettings", "Phases", "Ratchet", "Schedule",
+           "carry_offsets", "phases", "ratchet_updates", "schedule", "verdict"]
 
 
 class LiftCause(enum.IntEnum):
@@ -58,10 +65,13 @@ class LiftCause(enum.IntEnum):
     MISSED = 2  # the closed hand does not touch the object
     SLIP = 3  # the object did not rise with the hand or was lost
     UNSTABLE = 4  # the simulation produced a non-finite state
+    UNREACHABLE = 5  # no IK solution for the grasp, the lifted or the place pose (not simulated)
+    NOT_RUN = 6  # not simulated: an earlier candidate passed (``TwinConfig.chunk``)
 
 
 CAUSE_NAMES = {LiftCause.NONE: "", LiftCause.COLLISION: "collision", LiftCause.MISSED: "missed",
-               LiftCause.SLIP: "slip", LiftCause.UNSTABLE: "unstable"}
+               LiftCause.SLIP: "slip", LiftCause.UNSTABLE: "unstable",
+               LiftCause.UNREACHABLE: "ik", LiftCause.NOT_RUN: "not run"}
 
 
 @dataclass(frozen=True)
@@ -78,24 +88,21 @@ class LiftSettings:
     close_time: float = 1.0
     lift: float = LIFT_HEIGHT
     lift_time: float = 1.0
-    transfer: float = 0.0
-    transfer_direction: tuple = (0.0, 1.0, 0.0)
-    transfer_time: float = TRANSFER_TIME
+    transfer: float = TRANSFER_DISTANCE
     hold: float = HOLD_TIME
-    min_lift_fraction: float = 0.8
+    min_lift_fraction: float = LIFT_FRACTION
+    min_carry_fraction: float = TRANSFER_FRACTION
 
     def __post_init__(self):
-        for name in ("approach_time", "close_time", "lift_time", "transfer_time", "hand_rate"):
+        for name in ("approach_time", "close_time", "lift_time", "hand_rate"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise InputError(f"LiftSettings.{name} must be positive, got {getattr(self, name)}")
         for name in ("pregrasp_distance", "settle_time", "arm_settle", "lift", "transfer", "hold"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise InputError(f"LiftSettings.{name} must be >= 0, got {getattr(self, name)}")
-        if not 0 < self.min_lift_fraction <= 1:
-            raise InputError(f"min_lift_fraction must lie in (0, 1], got {self.min_lift_fraction}")
-        d = np.asarray(self.transfer_direction, float)
-        if d.shape != (3,) or abs(d[2]) > 1e-9 or not np.isclose(np.linalg.norm(d), 1.0):
-            raise InputError(f"transfer_direction must be a horizontal unit vector (3,), got {self.transfer_direction}")
+        for name in ("min_lift_fraction", "min_carry_fraction"):
+            if not 0 < getattr(self, name) <= 1:
+                raise InputError(f"LiftSettings.{name} must lie in (0, 1], got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -113,12 +120,11 @@ class Phases:
         return self.approach + self.close + self.carry
 
 
-def phases(settings: LiftSettings, timestep: float) -> Phases:
-    """The protocol's step counts at ``timestep`` s."""
+def phases(settings: LiftSettings, timestep: float, moved: int) -> Phases:
+    """The protocol's step counts at ``timestep`` s; moved: steps of the carry (stage 4)."""
     n = lambda t: int(round(t / timestep))  # noqa: E731
     s = settings
     approach = n(s.settle_time) + n(s.approach_time) + n(s.arm_settle)
-    moved = n(s.lift_time) + n(s.arm_settle) + ((n(s.transfer_time) + n(s.arm_settle)) if s.transfer > 0 else 0)
     return Phases(approach=approach, close=n(s.close_time), carry=moved + n(s.hold), lifted=moved)
 
 
@@ -126,6 +132,36 @@ def _cosine(steps: int) -> np.ndarray:
     """(steps,) the cosine time scaling s(t) in (0, 1] at the end of each step."""
     u = np.arange(1, steps + 1) / steps
     return 0.5 - 0.5 * np.cos(np.pi * u)
+
+
+def carry_offsets(q_grasp: np.ndarray, T_world_base, settings: LiftSettings,
+                  timestep: float) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets (N, C, 3) m, ok (N,) bool): the flange's displacement (world) from its grasp pose at the end
+    of each step of the carry (stage 4) for the arm at grasp joints q_grasp (N, 6): ``sim.execute.carry_paths``
+    at ``timestep``, each leg followed by ``arm_settle`` s at rest, padded at the end to the longest carry the
+    execution can take (the module docstring). ok False where the lifted or the place pose has no IK solution
+    (its offsets zero)."""
+    from edgs_jax.drivers.ur import ur5_fk_frames
+    from edgs_jax.errors import UnreachableError
+    from edgs_jax.sim.execute import MAX_JOINT_SPEED, MAX_PLACE_STEP, TRANSFER_TIME, carry_paths
+
+    s, T = settings, np.asarray(T_world_base, float)
+    rest = int(round(s.arm_settle / timestep))
+    longest = max(TRANSFER_TIME, 0.5 * np.pi * MAX_PLACE_STEP / MAX_JOINT_SPEED) if s.transfer > 0 else 0.0
+    bound = int(round(s.lift_time / timestep)) + rest + (int(round(longest / timestep)) + 1 + rest if longest else 0)
+    paths, ok = [], np.ones(len(q_grasp), bool)
+    for i, q in enumerate(np.asarray(q_grasp, float)):
+        try:
+            legs = [leg for leg in carry_paths(T, q, s.lift, s.lift_time, s.transfer, timestep) if leg is not None]
+        except UnreachableError:
+            ok[i] = False
+            paths.append(np.zeros((1, 3)))
+            continue
+        q_steps = np.concatenate([np.concatenate([leg[1:], np.repeat(leg[-1:], rest, axis=0)]) for leg in legs])
+        p = (T @ ur5_fk_frames(q_steps)[:, -1])[:, :3, 3]  # (C, 3) world flange positions
+        paths.append(p - (T @ ur5_fk_frames(q)[-1])[:3, 3])
+    steps = max([bound] + [len(p) for p in paths])
+    return np.stack([np.concatenate([p, np.repeat(p[-1:], steps - len(p), axis=0)]) for p in paths]), ok
 
 
 def _ramp(start: np.ndarray, goal: np.ndarray, steps: int, rate: float, dt: float) -> np.ndarray:
@@ -148,10 +184,14 @@ class Schedule:
     phases: Phases
 
 
-def schedule(actions, settings: LiftSettings, timestep: float) -> Schedule:
-    """The protocol's inputs for actions (N, 12) world (see the module docstring)."""
+def schedule(actions, carry: np.ndarray, settings: LiftSettings, timestep: float) -> Schedule:
+    """The protocol's inputs for actions (N, 12) world and their carries (N, C, 3) m (``carry_offsets``; see the
+    module docstring)."""
     A = check_actions(actions)
-    s, ph, n = settings, phases(settings, timestep), len(A)
+    carry = np.asarray(carry, float)
+    if carry.ndim != 3 or carry.shape[0] != len(A) or carry.shape[2] != 3 or not np.all(np.isfinite(carry)):
+        raise InputError(f"carry must be finite (N = {len(A)}, C, 3) offsets, got shape {carry.shape}")
+    s, ph = settings, phases(settings, timestep, carry.shape[1])
     R = Rotation.from_rotvec(A[:, 3:6])
     quat = R.as_quat(scalar_first=True)  # (N, 4)
     palm = R.as_matrix()[:, :, 0]  # (N, 3) palm normal
@@ -160,17 +200,9 @@ def schedule(actions, settings: LiftSettings, timestep: float) -> Schedule:
     steps = lambda t: int(round(t / timestep))  # noqa: E731
     legs = [np.repeat(pre[:, None], steps(s.settle_time), axis=1),
             pre[:, None] + _cosine(steps(s.approach_time))[None, :, None] * (grasp - pre)[:, None],
-            np.repeat(grasp[:, None], steps(s.arm_settle) + ph.close, axis=1)]
-    up = np.array([0.0, 0.0, s.lift])
-    legs += [grasp[:, None] + _cosine(steps(s.lift_time))[None, :, None] * up,
-             np.repeat((grasp + up)[:, None], steps(s.arm_settle), axis=1)]
-    end = grasp + up
-    if s.transfer > 0:
-        move = s.transfer * np.asarray(s.transfer_direction, float)
-        legs += [end[:, None] + _cosine(steps(s.transfer_time))[None, :, None] * move,
-                 np.repeat((end + move)[:, None], steps(s.arm_settle), axis=1)]
-        end = end + move
-    legs.append(np.repeat(end[:, None], steps(s.hold), axis=1))
+            np.repeat(grasp[:, None], steps(s.arm_settle) + ph.close, axis=1),
+            grasp[:, None] + carry,
+            np.repeat((grasp + carry[:, -1])[:, None], steps(s.hold), axis=1)]
     pos = np.concatenate(legs, axis=1)  # (N, T, 3) world
     root = np.einsum("nji,ntj->nti", R.as_matrix(), pos - pre[:, None])  # in the base frame
     h = A[:, 6:]
@@ -184,13 +216,15 @@ def schedule(actions, settings: LiftSettings, timestep: float) -> Schedule:
     return Schedule(root=root, h=targets, base=base, h0=h_pre, phases=ph)
 
 
-def verdict(collided: np.ndarray, touching_closed: np.ndarray, rise: np.ndarray, touching_end: np.ndarray,
-            settings: LiftSettings) -> tuple[np.ndarray, np.ndarray]:
+def verdict(collided: np.ndarray, touching_closed: np.ndarray, rise: np.ndarray, carried: np.ndarray,
+            touching_end: np.ndarray, settings: LiftSettings) -> tuple[np.ndarray, np.ndarray]:
     """(success (N,) bool, cause (N,) int8 ``LiftCause``) from the per-rollout observations (N,) each:
-    collided on the approach, touching at the end of closing, rise (m, NaN if unstable), touching at the end."""
+    collided on the approach, touching at the end of closing, rise (m, NaN if unstable), carried (m, the
+    object's horizontal travel), touching at the end."""
     cause = np.full(len(collided), LiftCause.NONE, np.int8)
     low = ~(np.nan_to_num(rise, nan=-np.inf) >= settings.min_lift_fraction * settings.lift)
-    cause[low | ~touching_end] = LiftCause.SLIP
+    short = ~(np.nan_to_num(carried, nan=-np.inf) >= settings.min_carry_fraction * settings.transfer)
+    cause[low | short | ~touching_end] = LiftCause.SLIP
     cause[~np.isfinite(rise)] = LiftCause.UNSTABLE
     cause[~touching_closed] = LiftCause.MISSED
     cause[collided] = LiftCause.COLLISION
