@@ -49,11 +49,11 @@ CAUSES = ("grounding", "wrong object", "no candidate", "ik", "safety", "collisio
           "driver")
 _STATUS_CAUSES = {"no_grasp": "no candidate", "unreachable": "ik", "clarification": "grounding"}
 MIN_TARGET_SHARE = 0.5  # share of the planned mask that must lie on the target for the grounding to count
-# The perceived twin's K and q: chosen on tuning seeds (experiments/twin_agreement.py, seed 100, 1 pose per
-# object, 125 executed candidates: experiments/results/twin_agreement_tuning.json), never on test seeds: the twin
-# is harsher than the world, so any-of-K (q = 1) agreed best; K = 4 q = 1 agrees on 80.8% [73.0, 86.7] (precision
-# 96.4%, recall 71.1%), as K = 3-8 do (K = 6: 81.6%), at half the rollouts of K = 8; K = 8 q = 6 agrees on 56.0%.
-TWINS, QUORUM = 4, 1
+# The perceived twin's K and q: chosen on tuning seeds (experiments/twin_agreement.py, never on test seeds), with
+# the twin's carry (lift, transfer, hold) and the executed truth carried too: on seeds 101 and 102 (130 executed
+# candidates when chosen) q = 2 agreed best for every K >= 4; K = 4 q = 2 (86.9%) is the cheapest within 2 points of
+# the best (88.5%, K = 5-8); experiments/README.md has the figures.
+TWINS, QUORUM = 4, 2
 
 
 @dataclass
@@ -94,7 +94,9 @@ class Run:
         if self.protocol.verifier_world == "perceived":  # the perceived twin's settings decide the records too
             self.twin = twin_config(args)
             self.settings["twin"] = {"twins": self.twin.twins, "quorum": self.twin.quorum,
-                                     "protocol": self.twin.protocol, "seed": self.twin.seed}
+                                     "protocol": self.twin.protocol, "seed": self.twin.seed,
+                                     "chunk": self.twin.chunk, "lost_time": self.twin.lost_time,
+                                     "transfer": self.twin.lift.transfer}
         header = {"experiment": experiment, "protocol": self.protocol.to_json(), "config": self.config.to_json(),
                   "settings": self.settings, "seeds": list(self.seeds)}
         keys = {s: _protocol.run_key(experiment, self.protocols[s], self.config.to_json(), self.settings, s)

@@ -114,7 +114,7 @@ def run_scene(key: str, name: str, scene: Scene, seed: int, twins: int, config: 
         t = time.perf_counter()
         ps = perceived_scene(obs.scene_depth(), obs.K, obs.T_world_camera, mask, plan.target, obj.material, obj.mu)
         timings["scene"] = time.perf_counter() - t
-        twin = PerceivedTwin(ps, TwinConfig(twins=twins, quorum=1, backend="c"), arm=arm)
+        twin = PerceivedTwin(ps, TwinConfig(twins=twins, quorum=1, backend="c", chunk=None), arm=arm)
         t = time.perf_counter()
         lift = twin.run(A)
         timings["twin"] = time.perf_counter() - t
@@ -122,7 +122,7 @@ def run_scene(key: str, name: str, scene: Scene, seed: int, twins: int, config: 
         t = time.perf_counter()
         pull = PerceivedTwin(ps, TwinConfig(protocol="pull", backend="c")).run(A).pull
         timings["pull"] = time.perf_counter() - t
-        oracle = PerceivedTwin(oracle_scene(robot, 0), TwinConfig(twins=1, quorum=1, backend="c"), arm=arm)
+        oracle = PerceivedTwin(oracle_scene(robot, 0), TwinConfig(twins=1, quorum=1, backend="c", chunk=None), arm=arm)
         orc = oracle.run(A)
         oracle.close()
         t = time.perf_counter()
@@ -233,6 +233,10 @@ def table(summary: dict) -> str:
         lines.append(f"cull {name}: drops {100 * c['dropped']:.1f}% of the candidates, {100 * c['held_dropped']:.1f}% "
                      f"of those that hold; then the twin: precision {100 * t['precision']:.1f}%, recall "
                      f"{100 * t['recall']:.1f}%, agreement {100 * t['agreement']:.1f}%")
+    for k in range(1, 1 + max(int(name.split()[0][2:]) for name in summary["twin_rules"])):
+        rules = [(name, r) for name, r in summary["twin_rules"].items() if name.startswith(f"K={k} ")]
+        lines.append(f"twins K={k}: " + ", ".join(f"q={name.split('=')[-1]} {100 * r['agreement']:.1f}%"
+                                                  for name, r in rules))
     a = summary["auc"]
     lines.append(f"AUC: epsilon {a['epsilon']:.3f}, hold margin {a['hold_margin']:.3f}, twin pass fraction "
                  f"{a['twin_pass_fraction']:.3f}")

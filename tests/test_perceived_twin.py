@@ -84,7 +84,7 @@ def _carry(can_world, actions, settings=LiftSettings(), timestep=SMALL_TWIN.phys
 
 def test_the_known_grasp_holds_and_is_carried_to_the_place_pose_and_air_misses(can_world):
     _, _, _, _, good, air = can_world
-    twin = PerceivedTwin(_scene(can_world), TwinConfig(twins=4, quorum=1, backend="c"), arm=_arm(can_world))
+    twin = PerceivedTwin(_scene(can_world), TwinConfig(twins=4, quorum=1, backend="c", chunk=None), arm=_arm(can_world))
     result = twin.run(np.stack([good, air]))
     twin.close()
     assert result.success.tolist() == [True, False]
@@ -106,7 +106,8 @@ def test_the_carry_is_the_executions_lift_and_transfer_to_the_place_pose(can_wor
     assert abs(np.linalg.norm(end[:2]) - TRANSFER_DISTANCE) < PLACE_TOLERANCE
     assert abs(end[2] - (LIFT_HEIGHT + CARRY_RISE)) < PLACE_TOLERANCE
     lift_only, _ = _carry(can_world, good[None], LiftSettings(transfer=0.0))
-    assert np.linalg.norm(lift_only[0, -1, :2]) < PLACE_TOLERANCE and abs(lift_only[0, -1, 2] - LIFT_HEIGHT) < PLACE_TOLERANCE
+    assert np.linalg.norm(lift_only[0, -1, :2]) < PLACE_TOLERANCE
+    assert abs(lift_only[0, -1, 2] - LIFT_HEIGHT) < PLACE_TOLERANCE
     assert offsets.shape[1] > lift_only.shape[1]  # the transfer takes its own steps
 
 
@@ -124,7 +125,8 @@ def test_stopping_a_dropped_object_early_keeps_every_verdict_and_chunks_stop_at_
     open_hand[6:11] *= 0.3
     actions = np.stack([air, good, low, open_hand])
     runs = {}
-    for name, cfg in (("end", dataclasses.replace(SMALL_TWIN, lost_time=None)), ("stop", SMALL_TWIN),
+    every = dataclasses.replace(SMALL_TWIN, chunk=None)
+    for name, cfg in (("end", dataclasses.replace(every, lost_time=None)), ("stop", every),
                       ("chunk", dataclasses.replace(SMALL_TWIN, chunk=1))):
         twin = PerceivedTwin(_scene(can_world), cfg, arm=_arm(can_world))
         runs[name] = twin.run(actions)

@@ -49,7 +49,8 @@ _ik_nearest = jax.jit(ur5_ik_nearest)
 
 __all__ = ["PALM_BOX", "MAX_JOINT_SPEED", "APPROACH_TIME", "TRANSFER_TIME", "TABLE_SLACK", "ExecutionRecord",
            "CollisionMonitor", "execute_grasp", "lift_trajectory", "approach_path", "joint_path", "sim_envelope",
-           "make_sim_robot", "time_path", "timed_leg", "carry_paths", "SimTrace", "execute_in_sim", "RobotExecution", "execute_on_robot"]
+           "make_sim_robot", "time_path", "timed_leg", "carry_paths", "SimTrace", "execute_in_sim", "RobotExecution",
+           "execute_on_robot"]
 
 
 def sim_envelope(T_world_base: np.ndarray, max_penetration: float) -> SafetyEnvelope:

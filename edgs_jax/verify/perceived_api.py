@@ -47,13 +47,13 @@ class TwinConfig:
     hold one which passes, the rest not run), the twin's physics and the lift protocol's timeline."""
 
     twins: int = 4  # K and q chosen on tuning seeds (experiments/_trials.TWINS, QUORUM)
-    quorum: int = 1
+    quorum: int = 2
     seed: int = 0
     protocol: str = "lift"
     backend: str = "auto"
     nthread: int | None = None
     lost_time: float | None = LOST_TIME
-    chunk: int | None = None
+    chunk: int | None = 1  # the first pass in rank order, as all at once finds it (experiments/README.md)
     physics: TwinSettings = field(default_factory=TwinSettings)
     lift: LiftSettings = field(default_factory=LiftSettings)
 

@@ -68,7 +68,8 @@ def initial_state(twin, data: mujoco.MjData, base: np.ndarray, h0: np.ndarray) -
 
 class TwinRunnerC:
     """Thread pool and, per twin, per-thread MjData for K twins of one scene (equal size signatures);
-    lost_time: s (None: every rollout runs to the end; see the module docstring)."""
+    lost_time: s (None: every rollout runs to the end; see the module docstring). ``env_steps`` counts the
+    physics steps simulated over all runs (the cost, apart from the machine's load)."""
 
     def __init__(self, twins, nthread: int | None = None, lost_time: float | None = LOST_TIME):
         if not twins:
@@ -85,6 +86,7 @@ class TwinRunnerC:
         self.datas = [[mujoco.MjData(t.model) for _ in range(self.nthread)] for t in twins]
         self.pool = rollout.Rollout(nthread=self.nthread)
         self._variants: dict = {}
+        self.env_steps = 0
 
     def close(self) -> None:
         self.pool.close()
@@ -136,6 +138,7 @@ class TwinRunnerC:
                 out[sel], sens[sel] = self.pool.rollout([models[j] for j in sel], self.datas[k], states[rows[sel]],
                                                         control[sel], control_spec=_CONTROL)
             states[rows] = out[:, -1]
+            self.env_steps += len(rows) * (s1 - s0)
             if s0 >= ph.approach:
                 ratchet.observe(rows, out[:, :, q_adr])
             if s1 <= ph.approach:

@@ -196,7 +196,8 @@ class TwinRunnerMjx:
             out = self._fn(self.stacked, jnp.asarray(qpos, jnp.float32), jnp.asarray(sched.base, jnp.float32),
                            jnp.asarray(sched.root, jnp.float32), jnp.asarray(target, jnp.float32), jnp.asarray(flags))
         collided, touch_closed, touch_end, finite = (np.asarray(out[i]).T.reshape(-1) for i in (0, 1, 3, 4))  # (n K,)
-        moved = np.swapaxes(np.asarray(out[2]), 0, 1).reshape(-1, 3) - np.tile([tw.pose0[:3] for tw in self.twins], (n, 1))
+        start = np.tile([tw.pose0[:3] for tw in self.twins], (n, 1))  # (n K, 3) candidate-major
+        moved = np.swapaxes(np.asarray(out[2]), 0, 1).reshape(-1, 3) - start
         kept = finite & touch_closed & ~collided
         rise = np.where(kept, moved[:, 2], np.nan)
         carried = np.where(kept, np.linalg.norm(moved[:, :2], axis=1), np.nan)
