@@ -79,3 +79,25 @@ def test_the_protocol_report_reads_the_figures_from_the_results(tmp_path):
     assert "**55.6%** [26.7, 81.1] | 5 of 9 | 4: 66.7%, 5: 66.7%, 6: 33.3% | slip 3, ik 1 | 96.6%" in head
     assert "| object by object (4 scenes of 5-8 objects a seed) | not run |" in head
     assert "ideal sensor (`--ideal-sensor`) | not run" in "\n".join(R.ablations(tmp_path))
+
+
+def test_twin_agreement_scores_each_predictor_and_the_margin_cull():
+    """Precision, recall and agreement of a predictor over executed candidates, with the intervals of
+    ``_stats.wilson``; the hold margin as a cull: the share it drops, of those that hold, and the twin after it."""
+    from experiments import twin_agreement as G
+    from experiments._stats import wilson
+
+    truth = [True, True, True, False, False]
+    twin = [[True, True, False, False], [True, True, True, False], [False, False, False, False],
+            [True, True, False, False], [False, False, False, False]]
+    margin = [3.0, 0.1, 2.0, 2.0, 0.1]
+    cands = [dict(epsilon=0.01, force_closure=True, true=t, margin=m, twin=w, pull=False, oracle=t)
+             for t, m, w in zip(truth, margin, twin)]
+    s = G.summarise([dict(key="a/0", candidates=cands[:3]), dict(key="b/0", candidates=cands[3:])])
+    assert s["candidates"] == 5 and s["true_success"] == 0.6
+    rule = s["twin_rules"]["K=4 q=2"]  # passes rows 0, 1, 3: two hold, one does not
+    assert (rule["tp"], rule["fp"], rule["fn"], rule["tn"]) == (2, 1, 1, 1)
+    assert rule["precision_ci"] == wilson(2, 3) and rule["agreement_ci"] == wilson(3, 5)
+    cull = s["culls"]["hold margin >= 1.0"]  # drops rows 1 and 4; row 1 holds
+    assert cull["dropped"] == 0.4 and cull["held_dropped"] == 1 / 3
+    assert s["predictors"]["oracle twin (true scene, upper bound)"]["agreement"] == 1.0
