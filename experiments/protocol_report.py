@@ -31,7 +31,9 @@ ABLATIONS = (
     ("protocol_single_object_p2_oracle_inputs", "ideal sensor, true mask and friction (`--ideal-sensor --oracle-mask "
                                                 "--oracle-friction`)"),
     ("protocol_single_object_p1", "the protocol"),
-    ("protocol_single_perceived_twin", "+ the perceived twin, K = 4, q = 1 (`--verify-world perceived`)"),
+    ("protocol_single_perceived_twin", "+ the perceived twin without the transfer (previous round), K = 4, q = 1"),
+    ("protocol_single_perceived_twin_carry", "+ the perceived twin, the execution's carry, K = 4, q = 2, first pass "
+                                             "(`--verify-world perceived`)"),
     ("protocol_single_object_oracle_verifier", "upper bound: verifier sees the true scene (`--verify lift "
                                                "--verify-world oracle`)"),
 )

@@ -253,13 +253,13 @@ def merge(paths: list[str], out: str | None) -> dict:
             runs.append(dict(path=Path(path).name, scenes=len(recs), partial=True))
         else:
             run = json.loads(text)
-            recs = run["scenes"]
+            recs = [dict(r, tuning_seed=run["seed"]) for r in run["scenes"]]
             runs.append(dict(path=Path(path).name, seed=run["seed"], poses=run["poses"], twins=run["twins"],
                              scenes=len(recs)))
         records += recs
     summary = summarise(records)
     print(table(summary))
-    result = dict(experiment="twin_agreement", merged=runs, summary=summary)
+    result = dict(experiment="twin_agreement", merged=runs, summary=summary, scenes=records)
     if out:
         Path(out).write_text(json.dumps(result, indent=1))
     return result
