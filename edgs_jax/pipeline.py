@@ -541,8 +541,11 @@ def _plan_stage(result, stages, robot, target, q_current, T_world_base, config, 
         from edgs_jax.verify.perceived_api import PerceivedVerifier
 
         material = result.material or getattr(result.enrichment, "material", None)  # RERE's class: the density
+        from edgs_jax.planner.plan import planned_arm
+
+        arm = planned_arm(T_world_base, q_current)[::-1]  # the arm the planner plans from (its home without a robot)
         result.verification = verifier = PerceivedVerifier(result.observation, result.mask, material, result.mu,
-                                                           verify, config.field_nodes, arm=(q_current, T_world_base))
+                                                           verify, config.field_nodes, arm=arm)
         path_check = None
     elif verify:
         result.verification = VerifierLog()

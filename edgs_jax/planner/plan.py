@@ -86,7 +86,7 @@ def plan_grasp(
     config = PlannerConfig() if config is None else config
     with Clock(progress) as clock:
         mu = _resolve_mu(mu, material)
-        T_world_base, q_current = _arm(T_world_base, q_current)
+        T_world_base, q_current = planned_arm(T_world_base, q_current)
         target = prepare_target(depth, K, T_world_camera, mask, cloud, config.field_nodes)
         clock.lap("target")
         features = extract_features(target.mask, target.depth, K, T_world_camera, points=target.solid)
@@ -102,7 +102,7 @@ def plan_grasp(
         return _grasp_plan(choice, q_current, mu, features, target, clock.timings)
 
 
-def _arm(T_world_base, q_current) -> tuple[np.ndarray, np.ndarray]:
+def planned_arm(T_world_base, q_current) -> tuple[np.ndarray, np.ndarray]:
     """(T_world_base (4, 4), q_current (6,)): the given ones checked (a proper rigid transform; joints within
     the UR5's limits), else the table scene's base and home."""
     T_world_base = default_base_pose() if T_world_base is None else check_pose(T_world_base, "T_world_base")
