@@ -10,7 +10,7 @@ import pytest
 from edgs_jax import objects
 from edgs_jax.protocol import LIFT_HEIGHT, TRANSFER_DISTANCE
 from edgs_jax.sim import ObjectPlacement, Scene
-from edgs_jax.sim.execute import make_sim_robot
+from edgs_jax.sim.execute import make_sim_robot, robot_mask, robot_touches
 from edgs_jax.sim.world import LIFT_FRACTION, TRANSFER_FRACTION, RobotView, judged_execution
 from edgs_jax.transforms import rotvec_to_mat
 from edgs_jax.verify import ProtocolSettings, build_verify_model
@@ -91,3 +91,22 @@ def test_the_view_shows_the_robot_and_nothing_of_the_scene():
                 getattr(view, name)
     finally:
         robot.close()
+
+
+def test_robot_touches_reads_the_contact_arrays_as_a_loop_over_contacts_would():
+    rng = np.random.default_rng(3)
+    robot_geoms = {2, 5, 7}
+    for n in (0, 1, 40):
+        g = rng.integers(0, 9, (n, 2))
+        contact = types.SimpleNamespace(dist=rng.normal(0.0, 1e-3, n), geom1=g[:, 0], geom2=g[:, 1])
+        expected = []
+        for dist, g1, g2 in zip(contact.dist, g[:, 0].tolist(), g[:, 1].tolist()):
+            if dist >= 0:
+                continue
+            if g2 in robot_geoms:
+                g1, g2 = g2, g1
+            if g1 in robot_geoms and g2 not in robot_geoms:
+                expected.append((g1, g2))
+        got = robot_touches(types.SimpleNamespace(contact=contact), robot_mask(types.SimpleNamespace(ngeom=9),
+                                                                                robot_geoms))
+        assert got == expected and (n < 40 or expected)

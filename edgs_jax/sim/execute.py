@@ -161,29 +161,39 @@ class ExecutionRecord:
     detail: str = ""
 
 
-def robot_touches(data, robot_geoms: set):
-    """(robot geom, other geom) ids of the penetrating contacts between the robot and anything else."""
-    for c in data.contact[: data.ncon]:
-        if c.dist >= 0:
-            continue
-        g1, g2 = int(c.geom1), int(c.geom2)
-        if g2 in robot_geoms:
-            g1, g2 = g2, g1
-        if g1 in robot_geoms and g2 not in robot_geoms:
-            yield g1, g2
+def robot_mask(model, robot_geoms) -> np.ndarray:
+    """(ngeom,) bool: True on the geom ids ``robot_geoms`` (what ``robot_touches`` reads)."""
+    mask = np.zeros(model.ngeom, bool)
+    mask[np.asarray(list(robot_geoms), int)] = True
+    return mask
+
+
+def robot_touches(data, is_robot: np.ndarray) -> list[tuple[int, int]]:
+    """(robot geom, other geom) ids of the penetrating contacts between the robot and anything else, in
+    contact order; is_robot: (ngeom,) bool (``robot_mask``). Read from the contact arrays at once (this runs
+    after every physics step)."""
+    contact = data.contact
+    hit = np.flatnonzero(contact.dist < 0)
+    if not len(hit):
+        return []
+    g1, g2 = contact.geom1[hit], contact.geom2[hit]
+    swap = is_robot[g2]
+    mine, other = np.where(swap, g2, g1), np.where(swap, g1, g2)
+    keep = is_robot[mine] & ~is_robot[other]
+    return list(zip(mine[keep].tolist(), other[keep].tolist()))
 
 
 class CollisionMonitor:
     """Records robot contacts with anything but the target (geom-name pairs), after each step."""
 
     def __init__(self, robot: SimRobot, target_geoms: np.ndarray):
-        self.robot_geoms = set(robot.robot_geoms.tolist())
-        self.allowed = set(target_geoms.tolist()) | self.robot_geoms
+        self.is_robot = robot_mask(robot.model, robot.robot_geoms)
+        self.allowed = set(target_geoms.tolist()) | set(robot.robot_geoms.tolist())
         self.hits: set = set()
 
     def __call__(self, robot: SimRobot) -> None:
         m = robot.model
-        for g1, g2 in robot_touches(robot.data, self.robot_geoms):
+        for g1, g2 in robot_touches(robot.data, self.is_robot):
             if g2 not in self.allowed:
                 self.hits.add((m.geom(g1).name, m.geom(g2).name))
 

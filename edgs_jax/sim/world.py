@@ -22,7 +22,7 @@ import numpy as np
 from edgs_jax.drivers.interface import HandState, Robot
 from edgs_jax.errors import DriverError, InputError, SafetyEnvelopeError, UnreachableError
 from edgs_jax.protocol import LIFT_HEIGHT, TRANSFER_DISTANCE
-from edgs_jax.sim.execute import ExecutionRecord, execute_on_robot, robot_touches
+from edgs_jax.sim.execute import ExecutionRecord, execute_on_robot, robot_mask, robot_touches
 
 LIFT_FRACTION = 0.8  # the target must rise this share of the lift
 TRANSFER_FRACTION = 0.8  # and travel this share of the transfer, horizontally
@@ -74,10 +74,11 @@ class RobotView(Robot):
 class PhaseJudge:
     """A ``SimRobot.on_step`` monitor: the robot's contacts with anything but the target, by phase.
 
-    touches: phase -> set of (robot geom, other geom) names ("table" for the table).
+    touches: phase -> set of (robot geom, other geom) names ("table" for the table). is_robot: (ngeom,)
+    bool on the robot's geoms (``sim.execute.robot_mask``).
     """
 
-    robot_geoms: set
+    is_robot: np.ndarray
     target_geoms: set
     robot: object = None
     target: int = 0
@@ -87,7 +88,7 @@ class PhaseJudge:
 
     def __call__(self, robot) -> None:
         m = robot.model
-        for g1, g2 in robot_touches(robot.data, self.robot_geoms):
+        for g1, g2 in robot_touches(robot.data, self.is_robot):
             if g2 not in self.target_geoms:
                 self.touches.setdefault(self.phase, set()).add((m.geom(g1).name, m.geom(g2).name))
 
@@ -112,7 +113,7 @@ def judged_execution(robot, plan, target: int, trace=None, progress=None, lift: 
         raise InputError(f"target must index one of the scene's {n} objects, got {target}")
     wall, t0 = time.perf_counter(), robot.time
     start = robot.object_poses().copy()
-    judge = PhaseJudge(set(robot.robot_geoms.tolist()), set(robot.object_geoms(target).tolist()), robot, target)
+    judge = PhaseJudge(robot_mask(robot.model, robot.robot_geoms), set(robot.object_geoms(target).tolist()), robot, target)
     monitors = [judge] + ([trace] if trace is not None else [])
     robot.on_step.extend(monitors)
     failure, detail = "", ""
