@@ -2,13 +2,15 @@
 
 ``enable_compilation_cache`` keeps XLA's compiled programs across processes;
 ``StoredProgram`` keeps a program's traced and lowered form too (``jax.export``),
-so a later process neither traces nor lowers it.
+so a later process neither traces nor lowers it; ``stored_arrays`` keeps a
+deterministic artefact (arrays a function of its key and the code) the same way.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import io
 import json
 import os
 import time
@@ -112,15 +114,26 @@ def repair_compilation_cache(cache: Path) -> list[str]:
 
 
 PROGRAMS_SUFFIX = "-programs"  # the folder beside the compilation cache that holds the exported programs
+ARTEFACTS_SUFFIX = "-artefacts"  # and the one that holds ``stored_arrays``' artefacts
+
+
+def _beside_cache(suffix: str) -> Path | None:
+    """``<cache><suffix>`` beside the persistent compilation cache; None while that cache is off."""
+    import jax
+
+    cache = jax.config.jax_compilation_cache_dir
+    return Path(cache).with_name(Path(cache).name + suffix) if cache else None
 
 
 def programs_dir() -> Path | None:
     """Where ``StoredProgram`` keeps its exported programs: beside the persistent compilation cache
     (``<cache>-programs``); None while that cache is off (nothing is written then)."""
-    import jax
+    return _beside_cache(PROGRAMS_SUFFIX)
 
-    cache = jax.config.jax_compilation_cache_dir
-    return Path(cache).with_name(Path(cache).name + PROGRAMS_SUFFIX) if cache else None
+
+def artefacts_dir() -> Path | None:
+    """Where ``stored_arrays`` keeps its artefacts (``<cache>-artefacts``); None while the cache is off."""
+    return _beside_cache(ARTEFACTS_SUFFIX)
 
 
 @functools.cache
@@ -196,34 +209,83 @@ class StoredProgram:
         return jax.jit(exported.call)
 
 
-DIGEST_BYTES = 32  # a stored program's file ends in the sha256 of what precedes it
+DIGEST_BYTES = 32  # a stored file ends in the sha256 of what precedes it
 
 
-def read_exported(path: Path):
-    """The exported program at ``path``, or None where there is none or it does not read back: cut short or
-    damaged (its trailing sha256 does not match), or not a program. A damaged file is removed (the caller
-    exports the program again and writes it whole)."""
-    import jax
-
+def read_checked(path: Path) -> bytes | None:
+    """The content of a file ``write_checked`` wrote, or None where there is none or it is cut short or
+    damaged (its trailing sha256 does not match; such a file is removed)."""
     try:
         data = path.read_bytes()
     except OSError:
         return None
     blob, digest = data[:-DIGEST_BYTES], data[-DIGEST_BYTES:]
+    if len(data) <= DIGEST_BYTES or hashlib.sha256(blob).digest() != digest:
+        path.unlink(missing_ok=True)
+        return None
+    return blob
+
+
+def write_checked(path: Path, blob: bytes) -> None:
+    """``blob`` and its sha256, written atomically (a reader never sees half a file)."""
+    write_atomic(path, blob + hashlib.sha256(blob).digest())
+
+
+def read_exported(path: Path):
+    """The exported program at ``path``, or None where there is none or it does not read back: cut short or
+    damaged (``read_checked``), or not a program. A damaged file is removed (the caller exports the program
+    again and writes it whole)."""
+    import jax
+
+    blob = read_checked(path)
+    if blob is None:
+        return None
     try:
-        if len(data) <= DIGEST_BYTES or hashlib.sha256(blob).digest() != digest:
-            raise ValueError("checksum mismatch")
         return jax.export.deserialize(bytearray(blob))
-    except Exception:  # noqa: BLE001  (any file that does not read back, damaged or cut short, is exported again)
+    except Exception:  # noqa: BLE001  (any file that does not read back is exported again)
         path.unlink(missing_ok=True)
         return None
 
 
 def write_exported(path: Path, exported) -> None:
-    """Writes an exported program and its sha256 (atomically: a reader never sees half a file); skipped
-    where it cannot be serialised (no flatbuffers, a pytree node without a serialisation)."""
+    """Writes an exported program and its sha256 (``write_checked``); skipped where it cannot be serialised
+    (no flatbuffers, a pytree node without a serialisation)."""
     try:
         blob = bytes(exported.serialize())
     except (ImportError, ValueError, TypeError):
         return
-    write_atomic(path, blob + hashlib.sha256(blob).digest())
+    write_checked(path, blob)
+
+
+def stored_arrays(name: str, key, compute) -> dict:
+    """``compute()``'s dict of NumPy arrays, kept in ``artefacts_dir()`` and read back by a later process.
+
+    ``compute`` must be deterministic in ``key`` (a repr-able value: the
+    arguments) and the package's code: the file is named by ``name`` and the
+    sha256 of ``key``, JAX's version and the sources (``_code_digest``), so a
+    changed input or source misses. Saved as ``.npz`` (no pickles) with its
+    sha256; a damaged file is computed again. Without the compilation cache,
+    ``compute()`` each time.
+    """
+    import numpy as np
+
+    where = artefacts_dir()
+    if where is None:
+        return compute()
+    digest = hashlib.sha256(repr((name, key, _code_digest())).encode()).hexdigest()[:32]
+    path = where / f"{name}-{digest}.npz"
+    blob = read_checked(path)
+    if blob is not None:
+        try:
+            with np.load(io.BytesIO(blob), allow_pickle=False) as stored:
+                return {k: stored[k] for k in stored.files}
+        except Exception:  # noqa: BLE001  (not an npz after all: computed and written again)
+            path.unlink(missing_ok=True)
+    arrays = {k: np.asarray(v) for k, v in compute().items()}
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    try:
+        write_checked(path, buf.getvalue())
+    except OSError:  # a read-only cache: computed again next time
+        pass
+    return arrays

@@ -2,6 +2,8 @@
 
 - ``inspire_hand()``: the Inspire RH56 right hand, ``models/inspire_right.xml``
   (root body ``hand`` = the wrist mount, fixed at the origin).
+- ``inspire_hand_points(spacings)``: its ``hand_points``, kept beside the
+  compilation cache (``_cache.stored_arrays``).
 - ``ur5()``: the UR5 arm, ``models/ur5.xml`` (site ``flange`` = DH frame 6).
 - ``ur5_with_hand()``: the arm with the hand on its flange,
   ``models/ur5_inspire.xml`` (hand root frame = flange frame, no adapter
@@ -32,6 +34,7 @@ import numpy as np
 
 from edgs_jax.errors import ModelError
 from edgs_kernels.hand import hand_qpos
+from edgs_kernels.hand_points import DEFAULT_BOX_SPACING, DEFAULT_CAPSULE_SPACING, INSPIRE_CLOSING, HandPoints, hand_points
 from edgs_kernels.kinematic_tree import JointType, KinematicTree
 
 HAND_FILE = "inspire_right.xml"
@@ -57,6 +60,27 @@ def _model_files() -> list[str]:
 def inspire_hand() -> KinematicTree:
     """The Inspire RH56 right hand (12 hinge joints, 6 actuators, sites palm and *_tip)."""
     return load_mjcf(model_path(HAND_FILE))
+
+
+@functools.cache
+def inspire_hand_points(capsule_spacing: float = DEFAULT_CAPSULE_SPACING,
+                        box_spacing: float = DEFAULT_BOX_SPACING) -> HandPoints:
+    """``hand_points(inspire_hand(), INSPIRE_CLOSING, capsule_spacing, box_spacing)``, read back from the
+    artefact cache where a process made it before (``_cache.stored_arrays``: made eagerly, it loads
+    some 80 small compiled programs); the same values to the bit."""
+    from edgs_jax._cache import stored_arrays
+
+    def compute() -> dict:
+        p = hand_points(inspire_hand(), INSPIRE_CLOSING, capsule_spacing, box_spacing)
+        return {"local": p.local, "radius": p.radius, **{f: np.asarray(getattr(p, f), np.int64) for f in _INDEX_FIELDS}}
+
+    key = (INSPIRE_CLOSING, float(capsule_spacing), float(box_spacing), bool(jax.config.jax_enable_x64))
+    arrays = stored_arrays("inspire_hand_points", key, compute)
+    return HandPoints(local=jnp.asarray(arrays["local"]), radius=jnp.asarray(arrays["radius"]),
+                      **{f: tuple(int(i) for i in arrays[f]) for f in _INDEX_FIELDS})
+
+
+_INDEX_FIELDS = ("body", "geom", "group", "prev", "next", "closing", "approach")  # HandPoints' static tuples
 
 
 @functools.cache

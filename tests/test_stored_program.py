@@ -91,3 +91,82 @@ def test_a_damaged_stored_program_is_exported_again_and_rewritten(store, damage)
     assert data != bytes(blob) and hashlib.sha256(data[:-DIGEST_BYTES]).digest() == data[-DIGEST_BYTES:]
     StoredProgram("affine", affine, static_argnums=(2,))(x, x, 2.0)
     assert len(traced) == 2  # and read back by the next
+
+
+# ----------------------------------------------------------------------------- stored_arrays
+
+
+@pytest.fixture
+def artefacts(tmp_path, monkeypatch):
+    monkeypatch.setattr(_cache, "artefacts_dir", lambda: tmp_path)
+    return tmp_path
+
+
+def _counted_arrays(calls):
+    def compute():
+        calls.append(1)
+        return {"x": np.arange(5, dtype=np.float32) / 3, "i": np.array([3, 1, 2])}
+
+    return compute
+
+
+def test_stored_arrays_are_computed_once_and_read_back_the_same(artefacts):
+    calls = []
+    first = _cache.stored_arrays("thing", (1, 0.5), _counted_arrays(calls))
+    again = _cache.stored_arrays("thing", (1, 0.5), _counted_arrays(calls))
+    assert len(calls) == 1 and len(list(artefacts.glob("thing-*.npz"))) == 1
+    for key in first:
+        assert again[key].dtype == first[key].dtype and again[key].tobytes() == first[key].tobytes()
+
+
+def test_a_changed_key_or_source_misses_the_stored_arrays(artefacts, monkeypatch):
+    calls = []
+    _cache.stored_arrays("thing", (1, 0.5), _counted_arrays(calls))
+    _cache.stored_arrays("thing", (1, 0.25), _counted_arrays(calls))  # another input
+    assert len(calls) == 2
+    monkeypatch.setattr(_cache, "_code_digest", lambda: "another version of the sources")
+    _cache.stored_arrays("thing", (1, 0.5), _counted_arrays(calls))
+    assert len(calls) == 3 and len(list(artefacts.glob("thing-*.npz"))) == 3
+
+
+@pytest.mark.parametrize("damage", ["cut", "flipped", "not npz"])
+def test_damaged_stored_arrays_are_computed_again_and_rewritten(artefacts, damage):
+    calls = []
+    reference = _cache.stored_arrays("thing", (), _counted_arrays(calls))
+    (path,) = artefacts.glob("thing-*.npz")
+    blob = bytearray(path.read_bytes())
+    if damage == "cut":
+        blob = blob[: len(blob) // 2]
+    elif damage == "flipped":
+        blob[len(blob) // 2] ^= 0x10
+    else:  # whole and checksummed, but no npz inside
+        blob = bytearray(b"no arrays here" + hashlib.sha256(b"no arrays here").digest())
+    path.write_bytes(bytes(blob))
+    again = _cache.stored_arrays("thing", (), _counted_arrays(calls))
+    assert len(calls) == 2 and again["x"].tobytes() == reference["x"].tobytes()
+    _cache.stored_arrays("thing", (), _counted_arrays(calls))
+    assert len(calls) == 2  # written whole again
+
+
+def test_without_the_compilation_cache_stored_arrays_are_computed_each_time(tmp_path, monkeypatch):
+    monkeypatch.setattr(_cache, "artefacts_dir", lambda: None)
+    calls = []
+    _cache.stored_arrays("thing", (), _counted_arrays(calls))
+    _cache.stored_arrays("thing", (), _counted_arrays(calls))
+    assert len(calls) == 2 and not list(tmp_path.iterdir())
+
+
+def test_the_stored_hand_points_are_the_kernel_s_to_the_bit(artefacts):
+    from edgs_jax import robots
+    from edgs_kernels.hand_points import hand_points
+
+    reference = hand_points(robots.inspire_hand(), capsule_spacing=0.008, box_spacing=0.016)
+    made = robots.inspire_hand_points.__wrapped__(0.008, 0.016)  # computed, then read back from the file
+    read = robots.inspire_hand_points.__wrapped__(0.008, 0.016)
+    assert len(list(artefacts.glob("inspire_hand_points-*.npz"))) == 1
+    for points in (made, read):
+        for name in ("local", "radius"):
+            got, want = getattr(points, name), getattr(reference, name)
+            assert got.dtype == want.dtype and np.asarray(got).tobytes() == np.asarray(want).tobytes()
+        for name in ("body", "geom", "group", "prev", "next", "closing", "approach"):
+            assert getattr(points, name) == getattr(reference, name)

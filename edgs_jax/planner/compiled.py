@@ -25,7 +25,6 @@ from edgs_jax.protocol import PREGRASP_MARGIN, shift_bend
 from edgs_kernels.candidates import Candidate, evaluate_batch
 from edgs_kernels.closing import Closing, placed_field
 from edgs_kernels.clutter import approach_table_clearance, clutter_clearance
-from edgs_kernels.hand_points import hand_points
 from edgs_kernels.intersection import Intersection
 from edgs_kernels.refine import Clutter, grasp_energy, refine_grasps
 from edgs_kernels.rotations import mat_to_rotvec
@@ -50,7 +49,7 @@ def candidates_fn(num_edges: int, min_active: int, steps: int, refine: int, tabl
                   table_guard: bool):
     """jit(field, poses (N, 6), h_pre (N, 6), mu, center, L, max_penetration, torsion, travel) -> Candidate batch."""
     hand = robots.inspire_hand()
-    points = hand_points(hand)
+    points = robots.inspire_hand_points()
 
     def run(field, poses, h_pre, mu, center, scale, max_penetration, torsion, travel, standoff):
         return evaluate_batch(hand, points, placed_field(field), poses, h_pre, mu, center, scale,
@@ -67,8 +66,8 @@ def refine_fn(steps: int, num_edges: int, n_sweep: int):
     and clutter terms on the clearance check's points and the wrist, the approach with the execution's
     pre-shape (``protocol.PREGRASP_MARGIN``)."""
     hand = robots.inspire_hand()
-    points = hand_points(hand)
-    coarse = hand_points(hand, capsule_spacing=CLEARANCE_SPACING, box_spacing=2 * CLEARANCE_SPACING)
+    points = robots.inspire_hand_points()
+    coarse = robots.inspire_hand_points(CLEARANCE_SPACING, 2 * CLEARANCE_SPACING)
     wrist = wrist_points()
 
     def run(field, cfield, actions, palm, mu, center, scale, torsion, margin, approach, rate):
@@ -100,7 +99,7 @@ def clearance_fn(n_sweep: int):
     """jit(clutter field, actions (N, 12), approach m) -> (N,) clearance from the other objects, (N,) height
     above the table on the approach; the approach with the execution's pre-shape (``protocol.PREGRASP_MARGIN``)."""
     hand = robots.inspire_hand()
-    points = hand_points(hand, capsule_spacing=CLEARANCE_SPACING, box_spacing=2 * CLEARANCE_SPACING)
+    points = robots.inspire_hand_points(CLEARANCE_SPACING, 2 * CLEARANCE_SPACING)
     wrist = wrist_points()
 
     def one(field, action, approach):

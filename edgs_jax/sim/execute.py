@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from edgs_jax._cache import StoredProgram
 from edgs_jax.drivers.interface import Robot, stop_on_failure, validate_hand_command
 from edgs_jax.drivers.ur import CB3_CONTROL_PERIOD, SafetyEnvelope, ur5_fk_frames
 from edgs_jax.errors import InputError, UnreachableError
@@ -45,7 +46,7 @@ TABLE_SLACK = 0.001  # m the envelope's table limit lies below the planner's: th
 # stand out of the model by a few mm (a plan at the planner's 3 mm limit read 3.1 mm under the table at a
 # corner). Deeper plans are still refused (one in clutter read 4.5 mm): the planner does not check the box
 
-_ik_nearest = jax.jit(ur5_ik_nearest)
+_ik_nearest = StoredProgram("ur5_ik_nearest", ur5_ik_nearest)  # (T_base_flange (4, 4), q (6,)) -> (q, ok)
 
 __all__ = ["PALM_BOX", "MAX_JOINT_SPEED", "APPROACH_TIME", "TRANSFER_TIME", "TABLE_SLACK", "ExecutionRecord",
            "CollisionMonitor", "execute_grasp", "lift_trajectory", "approach_path", "joint_path", "sim_envelope",

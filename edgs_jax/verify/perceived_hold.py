@@ -44,7 +44,6 @@ from edgs_jax import robots
 from edgs_jax.sim.robot import HOLD_FORCE_FACTOR
 from edgs_jax.verify.model import check_actions
 from edgs_kernels.closing import placed_field
-from edgs_kernels.hand_points import hand_points
 from edgs_kernels.hold import DEFAULT_CAP, HoldMargin, grasp_hold, hold_loads
 
 
@@ -63,7 +62,7 @@ def hand_limits(hold_factor: float = HOLD_FACTOR_ASSUMED) -> tuple[np.ndarray, n
 @functools.cache
 def _batch(num_edges: int, with_torsion: bool):
     hand = robots.inspire_hand()
-    points = hand_points(hand)
+    points = robots.inspire_hand_points()
 
     def one(field, action, mu, center, scale, loads, lo, hi, torsion, cap):
         return grasp_hold(hand, points, placed_field(field), action, mu, center, scale, loads, lo, hi,
