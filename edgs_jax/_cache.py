@@ -8,6 +8,7 @@ deterministic artefact (arrays a function of its key and the code) the same way.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import io
@@ -161,15 +162,16 @@ def _signature(args) -> tuple:
 
 
 class StoredProgram:
-    """``jax.jit(fn)`` whose traced and lowered form is kept on disk, so a later process skips tracing.
+    """``jax.jit(fn)`` whose traced, lowered and compiled forms are kept on disk, so a later process
+    neither traces, lowers nor compiles it.
 
     On the first call for a given static and argument signature the program
     is exported (``jax.export``) into ``programs_dir()``, under a name made of
     ``name``, the static arguments, the signature, JAX's version and a digest
-    of the package's sources; a later process reads it back and calls it
-    (XLA's executable then comes from the compilation cache). Without that
-    cache (or without flatbuffers, which serialising needs) it is a plain
-    ``jax.jit``. static_argnums: positions of hashable arguments baked in;
+    of the package's sources, and its executable kept beside it
+    (``compiled_program``); a later process reads both back and calls it.
+    Without the compilation cache (or without flatbuffers, which serialising
+    needs) it is a plain ``jax.jit``. static_argnums: positions of hashable arguments baked in;
     settings: anything else ``fn`` has baked in (a factory's arguments), for the name.
     """
 
@@ -206,7 +208,113 @@ class StoredProgram:
         if exported is None:
             exported = jax.export.export(jitted)(*dynamic)
             write_exported(path, exported)
-        return jax.jit(exported.call)
+        return compiled_program(where, self.name, exported, dynamic)
+
+
+@functools.cache
+def _machine_digest() -> str:
+    """A short digest of what an XLA executable is built for: the backend's version, the device kind and
+    count, the processor (an executable of another machine is never loaded)."""
+    import platform
+
+    import jax
+
+    device = jax.devices()[0]
+    what = (device.client.platform, device.client.platform_version, device.device_kind, jax.device_count(),
+            platform.machine(), platform.processor(), _cpu_flags())
+    return hashlib.sha256(repr(what).encode()).hexdigest()[:12]
+
+
+def _cpu_flags() -> str:
+    """The processor's feature flags (Linux ``/proc/cpuinfo``; "" elsewhere)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next((line for line in f if line.startswith(("flags", "Features"))), "")
+    except OSError:
+        return ""
+
+
+_PICKLED_MODULES = ("jax.", "jaxlib.", "numpy", "ml_dtypes")  # what a stored executable's record may name,
+_PICKLED_CLASSES = (("collections", "OrderedDict"),)  # and these
+
+
+def compiled_program(where: Path, name: str, exported, args: tuple):
+    """``jax.jit(exported.call)`` compiled for ``args``, its executable kept in ``where`` and read back by a
+    later process, which then neither lowers nor looks the program up in the compilation cache.
+
+    The file is named by ``name`` and the sha256 of the exported program,
+    JAX's version and the machine (``_machine_digest``): a source change that
+    leaves the program as it was keeps its executable. The record is JAX's
+    own (``jax.experimental.serialize_executable``, a pickle read back naming
+    only JAX's, jaxlib's and NumPy's classes and OrderedDict) with its sha256; it is made from
+    a fresh compile (an executable read from the compilation cache does not
+    serialise whole). Where none can be made or read, the program is compiled
+    through the compilation cache as before.
+    """
+    import jax
+    import jaxlib
+
+    call = jax.jit(exported.call)
+    try:
+        program = bytes(exported.serialize())
+    except (ImportError, ValueError, TypeError):  # not serialisable: no name for its executable
+        return call
+    digest = hashlib.sha256(program + f"jax {jax.__version__} jaxlib {jaxlib.__version__}".encode()).hexdigest()[:32]
+    path = where / f"{name}-{digest}-{_machine_digest()}.xla"
+    in_tree, out_tree = jax.tree.structure((tuple(args), {})), exported.out_tree
+    blob = read_checked(path)
+    if blob is not None:
+        try:
+            return _load_executable(blob, in_tree, out_tree)
+        except Exception:  # noqa: BLE001  (another JAX's record, or not one: compiled and written again)
+            path.unlink(missing_ok=True)
+    try:
+        from jax.experimental.serialize_executable import serialize
+
+        with _without_compilation_cache():
+            compiled = call.lower(*args).compile()
+        blob, stored_in, stored_out = serialize(compiled)
+    except Exception:  # noqa: BLE001  (a program JAX cannot compile apart or serialise: the usual way)
+        return call
+    if stored_in == in_tree and stored_out == out_tree:
+        try:
+            write_checked(path, blob)
+        except OSError:  # a read-only cache
+            pass
+    return compiled
+
+
+@contextlib.contextmanager
+def _without_compilation_cache():
+    """JAX's persistent compilation cache off for what runs inside (it is on again after)."""
+    import jax
+    from jax._src import compilation_cache
+
+    was = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    compilation_cache.reset_cache()
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_compilation_cache", was)
+        compilation_cache.reset_cache()
+
+
+def _load_executable(blob: bytes, in_tree, out_tree):
+    """``jax.experimental.serialize_executable.deserialize_and_load`` with an unpickler that refuses any
+    class outside ``_PICKLED_MODULES`` and ``_PICKLED_CLASSES``."""
+    import jax
+    from jax.experimental import serialize_executable as se
+
+    class Unpickler(se._JaxPjrtUnpickler):
+        def find_class(self, module, name):
+            if not module.startswith(_PICKLED_MODULES) and (module, name) not in _PICKLED_CLASSES:
+                raise ValueError(f"a stored executable names {module}.{name}")
+            return super().find_class(module, name)
+
+    backend = jax.devices()[0].client
+    executable, args_info, no_kwargs = Unpickler(io.BytesIO(blob), backend, backend.devices()).load()
+    return jax.stages.Compiled(executable.load(), [], in_tree.unflatten(args_info), out_tree, no_kwargs=no_kwargs)
 
 
 DIGEST_BYTES = 32  # a stored file ends in the sha256 of what precedes it

@@ -34,7 +34,8 @@ import numpy as np
 
 from edgs_jax.errors import ModelError
 from edgs_kernels.hand import hand_qpos
-from edgs_kernels.hand_points import DEFAULT_BOX_SPACING, DEFAULT_CAPSULE_SPACING, INSPIRE_CLOSING, HandPoints, hand_points
+from edgs_kernels.hand_points import (DEFAULT_BOX_SPACING, DEFAULT_CAPSULE_SPACING, INSPIRE_CLOSING, HandPoints,
+                                      hand_points)
 from edgs_kernels.kinematic_tree import JointType, KinematicTree
 
 HAND_FILE = "inspire_right.xml"

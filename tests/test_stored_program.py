@@ -5,6 +5,7 @@ only while JAX traces); the reference is ``jax.jit`` of the same function.
 """
 
 import hashlib
+import os
 
 import jax
 import jax.numpy as jnp
@@ -170,3 +171,58 @@ def test_the_stored_hand_points_are_the_kernel_s_to_the_bit(artefacts):
             assert got.dtype == want.dtype and np.asarray(got).tobytes() == np.asarray(want).tobytes()
         for name in ("body", "geom", "group", "prev", "next", "closing", "approach"):
             assert getattr(points, name) == getattr(reference, name)
+
+
+# ----------------------------------------------------------------------------- compiled executables
+
+
+@pytest.fixture
+def lowerings():
+    """A list that grows by one each time JAX lowers a program to MLIR while the test runs."""
+    seen = []
+
+    def listen(event, duration, **kwargs):
+        if event.endswith("jaxpr_to_mlir_module_duration"):
+            seen.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    yield seen
+    jax.monitoring.unregister_event_duration_listener(listen)
+
+
+def test_a_later_process_reads_the_executable_back_and_neither_lowers_nor_compiles(store, lowerings):
+    affine, traced = _counted()
+    x, y = jnp.linspace(0.0, 1.0, 5, dtype=jnp.float32), np.ones(5, np.float32)
+    first = StoredProgram("affine", affine, static_argnums=(2,))(x, y, 2.0)
+    (record,) = store.glob("affine-*.xla")
+    lowerings.clear()
+    second = StoredProgram("affine", affine, static_argnums=(2,))(x, y, 2.0)  # as a later process holds it
+    assert traced == [2.0] and lowerings == []
+    for key in first:
+        np.testing.assert_array_equal(np.asarray(second[key]), np.asarray(first[key]))
+    again = StoredProgram("affine", affine, static_argnums=(2,))
+    again(x, y, 3.0)  # another program: its own executable
+    assert len(list(store.glob("affine-*.xla"))) == 2 and record.exists()
+
+
+@pytest.mark.parametrize("damage", ["flipped", "foreign"])
+def test_a_damaged_or_foreign_executable_record_is_compiled_again_and_rewritten(store, lowerings, damage):
+    import pickle
+
+    affine, _ = _counted()
+    x = jnp.linspace(0.0, 1.0, 5, dtype=jnp.float32)
+    reference = np.asarray(StoredProgram("affine", affine, static_argnums=(2,))(x, x, 2.0)["out"])
+    (record,) = store.glob("affine-*.xla")
+    if damage == "flipped":
+        blob = bytearray(record.read_bytes())
+        blob[len(blob) // 2] ^= 0x10
+        record.write_bytes(bytes(blob))
+    else:  # whole and checksummed, but naming a class that is not JAX's
+        _cache.write_checked(record, pickle.dumps(os.path.join))
+    lowerings.clear()
+    again = np.asarray(StoredProgram("affine", affine, static_argnums=(2,))(x, x, 2.0)["out"])
+    assert lowerings  # compiled again
+    np.testing.assert_array_equal(again, reference)
+    lowerings.clear()
+    StoredProgram("affine", affine, static_argnums=(2,))(x, x, 2.0)
+    assert lowerings == []  # and written whole: read back by the next

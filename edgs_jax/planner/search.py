@@ -113,7 +113,7 @@ class Search:
         config, target = self.config, self.target
         grid = self.grid
         p_d, R_d = grid[best_d, :3], np.asarray(rotvec_to_mat(jnp.asarray(grid[best_d, 3:])))
-        k_o = float(affordance(jax.tree.map(lambda a, i=best_d: a[i], self.at_grid)))
+        k_o = float(affordance(jax.tree.map(lambda a, i=best_d: np.asarray(a)[i], self.at_grid)))  # NumPy rows
         poses, h_pre = compiled.sample_fn(config.num_candidates)(
             jax.random.fold_in(self.k_sample, attempt) if attempt else self.k_sample, jnp.asarray(p_d, f32),
             jnp.asarray(R_d, f32), jnp.asarray(self.pivots[best_d], f32), jnp.asarray(config.sigma, f32),
