@@ -234,6 +234,7 @@ def _cpu_flags() -> str:
         return ""
 
 
+COMPILE_EVENT = "/edgs_jax/stored_program/compile"  # recorded (jax.monitoring) when a stored program compiles
 _PICKLED_MODULES = ("jax.", "jaxlib.", "numpy", "ml_dtypes")  # what a stored executable's record may name,
 _PICKLED_CLASSES = (("collections", "OrderedDict"),)  # and these
 
@@ -271,6 +272,7 @@ def compiled_program(where: Path, name: str, exported, args: tuple):
     try:
         from jax.experimental.serialize_executable import serialize
 
+        jax.monitoring.record_event(COMPILE_EVENT)
         with _without_compilation_cache():
             compiled = call.lower(*args).compile()
         blob, stored_in, stored_out = serialize(compiled)

@@ -226,3 +226,17 @@ def test_a_damaged_or_foreign_executable_record_is_compiled_again_and_rewritten(
     lowerings.clear()
     StoredProgram("affine", affine, static_argnums=(2,))(x, x, 2.0)
     assert lowerings == []  # and written whole: read back by the next
+
+
+def test_a_stored_program_s_compile_is_reported_to_the_planner_s_clock(store):
+    from edgs_jax.planner.progress import Clock
+
+    affine, _ = _counted()
+    x = jnp.ones(4, jnp.float32)
+    lines = []
+    with Clock(lambda stage, text: lines.append((stage, text))) as clock:
+        StoredProgram("affine", affine, static_argnums=(2,))(x, x, 5.0)
+    assert clock.compiles >= 1 and lines[0][0] == "plan" and "compiled program 1" in lines[0][1]
+    with Clock() as clock:
+        StoredProgram("affine", affine, static_argnums=(2,))(x, x, 5.0)  # read back: nothing compiled
+    assert clock.compiles == 0

@@ -12,14 +12,16 @@ import time
 
 import jax
 
+from edgs_jax._cache import COMPILE_EVENT
 from edgs_jax.protocol import Progress
 
 _CACHE_MISS = "/jax/compilation_cache/cache_misses"  # recorded when a compiled program is written to the cache
+# (a StoredProgram compiles apart from that cache and records COMPILE_EVENT)
 _listening: list[Clock] = []  # the clocks of the plans running now (innermost last)
 
 
 def _on_event(event: str, **kwargs) -> None:
-    if event == _CACHE_MISS and _listening:
+    if event in (_CACHE_MISS, COMPILE_EVENT) and _listening:
         _listening[-1].compiled()
 
 
