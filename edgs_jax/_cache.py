@@ -214,14 +214,15 @@ class StoredProgram:
 @functools.cache
 def _machine_digest() -> str:
     """A short digest of what an XLA executable is built for: the backend's version, the device kind and
-    count, the processor (an executable of another machine is never loaded)."""
+    count, the processor, ``XLA_FLAGS`` (an executable of another machine or compiler setting is never
+    loaded)."""
     import platform
 
     import jax
 
     device = jax.devices()[0]
     what = (device.client.platform, device.client.platform_version, device.device_kind, jax.device_count(),
-            platform.machine(), platform.processor(), _cpu_flags())
+            platform.machine(), platform.processor(), _cpu_flags(), os.environ.get("XLA_FLAGS", ""))
     return hashlib.sha256(repr(what).encode()).hexdigest()[:12]
 
 

@@ -240,3 +240,16 @@ def test_a_stored_program_s_compile_is_reported_to_the_planner_s_clock(store):
     with Clock() as clock:
         StoredProgram("affine", affine, static_argnums=(2,))(x, x, 5.0)  # read back: nothing compiled
     assert clock.compiles == 0
+
+
+def test_other_compiler_flags_miss_the_executable_record(store, monkeypatch):
+    affine, _ = _counted()
+    x = jnp.ones(4, jnp.float32)
+    StoredProgram("affine", affine, static_argnums=(2,))(x, x, 1.0)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
+    _cache._machine_digest.cache_clear()
+    try:
+        StoredProgram("affine", affine, static_argnums=(2,))(x, x, 1.0)
+    finally:
+        _cache._machine_digest.cache_clear()
+    assert len(list(store.glob("affine-*.xla"))) == 2
