@@ -1,9 +1,10 @@
 """JAX's persistent compilation cache, shared by the CLI, tests and experiments, and programs kept traced beside it.
 
 ``enable_compilation_cache`` keeps XLA's compiled programs across processes;
-``StoredProgram`` keeps a program's traced and lowered form too (``jax.export``),
-so a later process neither traces nor lowers it; ``stored_arrays`` keeps a
-deterministic artefact (arrays a function of its key and the code) the same way.
+``StoredProgram`` keeps a program's traced form (``jax.export``) and its compiled
+executable beside it, so a later process neither traces, lowers nor compiles it;
+``stored_arrays`` keeps a deterministic artefact (arrays a function of its key
+and the code) the same way.
 """
 
 from __future__ import annotations
@@ -171,8 +172,9 @@ class StoredProgram:
     of the package's sources, and its executable kept beside it
     (``compiled_program``); a later process reads both back and calls it.
     Without the compilation cache (or without flatbuffers, which serialising
-    needs) it is a plain ``jax.jit``. static_argnums: positions of hashable arguments baked in;
-    settings: anything else ``fn`` has baked in (a factory's arguments), for the name.
+    needs) it is a plain ``jax.jit``. static_argnums: positions of hashable
+    arguments baked in; settings: anything else ``fn`` has baked in (a
+    factory's arguments), for the name.
     """
 
     def __init__(self, name: str, fn, static_argnums: tuple[int, ...] = (), settings: tuple = ()):
@@ -248,10 +250,10 @@ def compiled_program(where: Path, name: str, exported, args: tuple):
     JAX's version and the machine (``_machine_digest``): a source change that
     leaves the program as it was keeps its executable. The record is JAX's
     own (``jax.experimental.serialize_executable``, a pickle read back naming
-    only JAX's, jaxlib's and NumPy's classes and OrderedDict) with its sha256; it is made from
-    a fresh compile (an executable read from the compilation cache does not
-    serialise whole). Where none can be made or read, the program is compiled
-    through the compilation cache as before.
+    only JAX's, jaxlib's and NumPy's classes and OrderedDict) with its
+    sha256; it is made from a compile apart from the compilation cache (an
+    executable read from that cache does not serialise whole). Where none can
+    be made or read, the program is compiled through the compilation cache.
     """
     import jax
     import jaxlib
@@ -289,7 +291,8 @@ def compiled_program(where: Path, name: str, exported, args: tuple):
 
 @contextlib.contextmanager
 def _without_compilation_cache():
-    """JAX's persistent compilation cache off for what runs inside (it is on again after)."""
+    """JAX's persistent compilation cache off for what runs inside (as it was after); process-wide, so
+    another thread compiling meanwhile skips the cache too."""
     import jax
     from jax._src import compilation_cache
 

@@ -51,7 +51,7 @@ def main(argv=None) -> dict:
         stamps.setdefault(stage, time.perf_counter() - T0)
         return report(self, stage, text)
 
-    load = _cache._load_executable
+    load = getattr(_cache, "_load_executable", None)  # None: code without executable records (a baseline)
 
     def timed_load(*a):
         t0 = time.perf_counter()
@@ -60,7 +60,9 @@ def main(argv=None) -> dict:
         finally:
             seconds["executable_records"] += time.perf_counter() - t0
 
-    console.Reporter.__call__, _cache._load_executable = stamped, timed_load
+    console.Reporter.__call__ = stamped
+    if load is not None:
+        _cache._load_executable = timed_load
     out = Path(tempfile.mkdtemp(prefix="edgs_profile_"))
     runs = []
     for name in ("first", "again"):

@@ -113,7 +113,8 @@ def judged_execution(robot, plan, target: int, trace=None, progress=None, lift: 
         raise InputError(f"target must index one of the scene's {n} objects, got {target}")
     wall, t0 = time.perf_counter(), robot.time
     start = robot.object_poses().copy()
-    judge = PhaseJudge(robot_mask(robot.model, robot.robot_geoms), set(robot.object_geoms(target).tolist()), robot, target)
+    judge = PhaseJudge(robot_mask(robot.model, robot.robot_geoms), set(robot.object_geoms(target).tolist()), robot,
+                       target)
     monitors = [judge] + ([trace] if trace is not None else [])
     robot.on_step.extend(monitors)
     failure, detail = "", ""

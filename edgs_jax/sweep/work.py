@@ -128,12 +128,13 @@ def _kernels(config: SweepConfig):
     from edgs_kernels.candidates import evaluate_batch
     from edgs_kernels.closing import placed_field
     from edgs_kernels.hand import hand_qpos
+    from edgs_kernels.hand_points import hand_points
     from edgs_kernels.refine import grasp_energy, refine_grasps
     from edgs_kernels.sampling import grasp_frame, sample_wrist_poses
     from edgs_kernels.sdf import SDFField
 
     hand = robots.inspire_hand()
-    points = robots.inspire_hand_points()
+    points = hand_points(hand)
     lift = jnp.array([0.0, 0.0, LIFT], jnp.float32)
     unit_quat = jnp.array([1.0, 0.0, 0.0, 0.0], jnp.float32)
 
