@@ -79,3 +79,17 @@ def test_the_protocol_report_reads_the_figures_from_the_results(tmp_path):
     assert "**55.6%** [26.7, 81.1] | 5 of 9 | 4: 66.7%, 5: 66.7%, 6: 33.3% | slip 3, ik 1 | 96.6%" in head
     assert "| object by object (4 scenes of 5-8 objects a seed) | not run |" in head
     assert "ideal sensor (`--ideal-sensor`) | not run" in "\n".join(R.ablations(tmp_path))
+
+
+def test_compare_demo_ignores_the_timings_and_finds_a_changed_bit():
+    from experiments.compare_demo import differing, untimed
+
+    doc = {"timings": {"plan": 1.0}, "plan": {"action": [0.1, 0.2], "timings": {"total": 1.0}},
+           "execution": {"success": False, "wall_seconds": 3.0}, "outputs": {"json": "a.json"}, "status": "x"}
+    again = json.loads(json.dumps(doc))
+    again["timings"]["plan"], again["plan"]["timings"]["total"], again["execution"]["wall_seconds"] = 2.0, 2.0, 4.0
+    again["outputs"]["json"] = "b.json"
+    assert differing(untimed(doc), untimed(again)) == []
+    again["plan"]["action"][1] = float(np.nextafter(0.2, 1.0))
+    again["execution"]["success"] = True
+    assert differing(untimed(doc), untimed(again)) == ["execution.success", "plan.action"]
