@@ -101,3 +101,17 @@ def test_twin_agreement_scores_each_predictor_and_the_margin_cull():
     cull = s["culls"]["hold margin >= 1.0"]  # drops rows 1 and 4; row 1 holds
     assert cull["dropped"] == 0.4 and cull["held_dropped"] == 1 / 3
     assert s["predictors"]["oracle twin (true scene, upper bound)"]["agreement"] == 1.0
+
+
+def test_compare_demo_ignores_the_timings_and_finds_a_changed_bit():
+    from experiments.compare_demo import differing, untimed
+
+    doc = {"timings": {"plan": 1.0}, "plan": {"action": [0.1, 0.2], "timings": {"total": 1.0}},
+           "execution": {"success": False, "wall_seconds": 3.0}, "outputs": {"json": "a.json"}, "status": "x"}
+    again = json.loads(json.dumps(doc))
+    again["timings"]["plan"], again["plan"]["timings"]["total"], again["execution"]["wall_seconds"] = 2.0, 2.0, 4.0
+    again["outputs"]["json"] = "b.json"
+    assert differing(untimed(doc), untimed(again)) == []
+    again["plan"]["action"][1] = float(np.nextafter(0.2, 1.0))
+    again["execution"]["success"] = True
+    assert differing(untimed(doc), untimed(again)) == ["execution.success", "plan.action"]

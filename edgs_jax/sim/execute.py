@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from edgs_jax._cache import StoredProgram
 from edgs_jax.drivers.interface import Robot, stop_on_failure, validate_hand_command
 from edgs_jax.drivers.ur import CB3_CONTROL_PERIOD, SafetyEnvelope, ur5_fk_frames
 from edgs_jax.errors import InputError, UnreachableError
@@ -45,7 +46,7 @@ TABLE_SLACK = 0.001  # m the envelope's table limit lies below the planner's: th
 # stand out of the model by a few mm (a plan at the planner's 3 mm limit read 3.1 mm under the table at a
 # corner). Deeper plans are still refused (one in clutter read 4.5 mm): the planner does not check the box
 
-_ik_nearest = jax.jit(ur5_ik_nearest)
+_ik_nearest = StoredProgram("ur5_ik_nearest", ur5_ik_nearest)  # (T_base_flange (4, 4), q (6,)) -> (q, ok)
 
 __all__ = ["PALM_BOX", "MAX_JOINT_SPEED", "APPROACH_TIME", "TRANSFER_TIME", "TABLE_SLACK", "ExecutionRecord",
            "CollisionMonitor", "execute_grasp", "lift_trajectory", "approach_path", "joint_path", "sim_envelope",
@@ -162,29 +163,39 @@ class ExecutionRecord:
     detail: str = ""
 
 
-def robot_touches(data, robot_geoms: set):
-    """(robot geom, other geom) ids of the penetrating contacts between the robot and anything else."""
-    for c in data.contact[: data.ncon]:
-        if c.dist >= 0:
-            continue
-        g1, g2 = int(c.geom1), int(c.geom2)
-        if g2 in robot_geoms:
-            g1, g2 = g2, g1
-        if g1 in robot_geoms and g2 not in robot_geoms:
-            yield g1, g2
+def robot_mask(model, robot_geoms) -> np.ndarray:
+    """(ngeom,) bool: True on the geom ids ``robot_geoms`` (what ``robot_touches`` reads)."""
+    mask = np.zeros(model.ngeom, bool)
+    mask[np.asarray(list(robot_geoms), int)] = True
+    return mask
+
+
+def robot_touches(data, is_robot: np.ndarray) -> list[tuple[int, int]]:
+    """(robot geom, other geom) ids of the penetrating contacts between the robot and anything else, in
+    contact order; is_robot: (ngeom,) bool (``robot_mask``). Read from the contact arrays at once (this runs
+    after every physics step)."""
+    contact = data.contact
+    hit = np.flatnonzero(contact.dist < 0)
+    if not len(hit):
+        return []
+    g1, g2 = contact.geom1[hit], contact.geom2[hit]
+    swap = is_robot[g2]
+    mine, other = np.where(swap, g2, g1), np.where(swap, g1, g2)
+    keep = is_robot[mine] & ~is_robot[other]
+    return list(zip(mine[keep].tolist(), other[keep].tolist()))
 
 
 class CollisionMonitor:
     """Records robot contacts with anything but the target (geom-name pairs), after each step."""
 
     def __init__(self, robot: SimRobot, target_geoms: np.ndarray):
-        self.robot_geoms = set(robot.robot_geoms.tolist())
-        self.allowed = set(target_geoms.tolist()) | self.robot_geoms
+        self.is_robot = robot_mask(robot.model, robot.robot_geoms)
+        self.allowed = set(target_geoms.tolist()) | set(robot.robot_geoms.tolist())
         self.hits: set = set()
 
     def __call__(self, robot: SimRobot) -> None:
         m = robot.model
-        for g1, g2 in robot_touches(robot.data, self.robot_geoms):
+        for g1, g2 in robot_touches(robot.data, self.is_robot):
             if g2 not in self.allowed:
                 self.hits.add((m.geom(g1).name, m.geom(g2).name))
 
