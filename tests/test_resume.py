@@ -28,21 +28,31 @@ class _World:
     """The robot an attempt hands back, as the experiments read it: every object where it stood (a scripted
     attempt moves nothing), and ``close``."""
 
-    def __init__(self, scene):
+    def __init__(self, scene, worlds: list):
         self._poses = np.array([[*p.pos, *p.quat] for p in scene.objects], float)
+        self.closed = False
+        worlds.append(self)
 
     def object_poses(self) -> np.ndarray:
         return self._poses.copy()
 
     def close(self) -> None:
-        pass
+        self.closed = True
+
+
+class _Calls(list):
+    """The keys a scripted run attempted, in order, and the worlds it handed back (``worlds``)."""
+
+    def __init__(self):
+        super().__init__()
+        self.worlds: list[_World] = []
 
 
 def _scripted(monkeypatch, interrupt_at: int | None = None, failing=()):
     """Replaces ``Run.attempt`` by a scripted one for the test; returns the keys it was called with. The
     ``interrupt_at``-th call raises KeyboardInterrupt (the run is stopped there); a key in ``failing`` fails
-    ("slip"), the others succeed."""
-    calls = []
+    ("slip"), the others succeed; the worlds handed back are in ``calls.worlds``."""
+    calls = _Calls()
 
     def attempt(self, scene, target, key, seed, rng):
         calls.append(key)
@@ -50,7 +60,8 @@ def _scripted(monkeypatch, interrupt_at: int | None = None, failing=()):
             raise KeyboardInterrupt
         ok = key not in failing
         name = scene.objects[0 if target is None else target].name
-        return T.Attempt(key=key, target=name, success=ok, cause="" if ok else "slip", seed=seed), _World(scene)
+        record = T.Attempt(key=key, target=name, success=ok, cause="" if ok else "slip", seed=seed)
+        return record, _World(scene, calls.worlds)
 
     monkeypatch.setattr(T.Run, "attempt", attempt)
     return calls
@@ -86,6 +97,7 @@ def test_a_half_finished_scene_runs_again_from_its_start_and_counts_once(tmp_pat
     assert len(keys) == len(set(keys))  # no attempt counted twice
     assert sum(r.success for r in run.records()) == len(NAMES)  # every object carried away once
     assert run.records(SEED)[-1].extra["scene_done"]
+    assert calls.worlds and all(w.closed for w in calls.worlds)  # every world handed back was closed
 
 
 def test_a_finished_scene_is_reused_without_an_attempt(tmp_path, monkeypatch):
@@ -112,6 +124,7 @@ def test_single_object_resumes_the_attempts_not_yet_recorded(tmp_path, monkeypat
     keys = [t["key"] for t in result["trials"]]
     assert sorted(keys) == sorted(first) and result["attempts"] == 2
     assert json.loads(out.read_text())["attempts"] == 2 and not (tmp_path / "single.json.partial").exists()
+    assert calls.worlds and all(w.closed for w in calls.worlds)
 
 
 def test_the_application_scenarios_resume_the_trials_not_yet_recorded(tmp_path, monkeypatch):
@@ -128,6 +141,7 @@ def test_the_application_scenarios_resume_the_trials_not_yet_recorded(tmp_path, 
     assert calls[0] == first[-1] and not set(calls) & set(first[:-1])  # on from the unfinished trial
     keys = [t["key"] for t in result["trials"]]
     assert len(keys) == len(set(keys)) == 2 * len(A.CATEGORIES)
+    assert calls.worlds and all(w.closed for w in calls.worlds)
 
 
 def test_a_damaged_line_is_refused_and_a_garbled_last_line_dropped(tmp_path, capsys):
