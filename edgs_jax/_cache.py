@@ -371,8 +371,9 @@ def write_exported(path: Path, exported) -> None:
     write_checked(path, blob)
 
 
-def stored_arrays(name: str, key, compute) -> dict:
-    """``compute()``'s dict of NumPy arrays, kept in ``artefacts_dir()`` and read back by a later process.
+def stored_arrays(name: str, key, compute, folder=None) -> dict:
+    """``compute()``'s dict of NumPy arrays, kept in ``folder()`` (default ``artefacts_dir``; a folder of
+    None: not kept) and read back by a later process.
 
     ``compute`` must be deterministic in ``key`` (a repr-able value: the
     arguments) and the package's code: the file is named by ``name`` and the
@@ -383,7 +384,7 @@ def stored_arrays(name: str, key, compute) -> dict:
     """
     import numpy as np
 
-    where = artefacts_dir()
+    where = (artefacts_dir if folder is None else folder)()
     if where is None:
         return compute()
     digest = hashlib.sha256(repr((name, key, _code_digest())).encode()).hexdigest()[:32]

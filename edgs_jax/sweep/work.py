@@ -38,9 +38,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import json
 import time
-import zipfile
 from typing import NamedTuple
 
 import numpy as np
@@ -76,40 +74,24 @@ def load_object(source: ObjectSource):
 
 
 def _field(obj, field_nodes: int):
-    """``objects.sdf_field(obj, shape=field_nodes)``, kept on disk beside the exported stages (``fields_dir``):
+    """``objects.sdf_field(obj, shape=field_nodes)``, kept on disk in ``fields_dir`` (``_cache.stored_arrays``):
     one object's field takes seconds (the mug's about 2 s on one core), a stored one milliseconds, so each
     object's is computed once, not once per worker and run. The key holds the mesh's and its convex parts'
-    geometry, the node count, JAX's version and the code's hash; a file that does not read back is computed
-    again."""
-    import jax
+    geometry and the node count."""
     import jax.numpy as jnp
 
-    from edgs_jax.atomic import write_with
+    from edgs_jax._cache import stored_arrays
     from edgs_jax.objects import sdf_field
     from edgs_jax.objects.mesh_file import geometry_hash
     from edgs_kernels.sdf import SDFField
 
-    folder = fields_dir()
-    if folder is None:
-        return sdf_field(obj, shape=field_nodes)
-    key = hashlib.sha256(json.dumps([obj.name, geometry_hash(obj.mesh), [geometry_hash(q) for q in obj.parts],
-                                     field_nodes, jax.__version__, _code_hash()]).encode()).hexdigest()[:24]
-    path = folder / f"{obj.name}-{key}.npz"
-    try:
-        with open(path, "rb") as f, np.load(f) as data:
-            return SDFField(*(jnp.asarray(data[k], jnp.float32) for k in ("origin", "voxel", "values")))
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # none yet, or damaged
-        pass
-    field = sdf_field(obj, shape=field_nodes)
-    arrays = {k: np.asarray(getattr(field, k)) for k in ("origin", "voxel", "values")}
-    folder.mkdir(parents=True, exist_ok=True)
+    def compute() -> dict:
+        field = sdf_field(obj, shape=field_nodes)
+        return {k: np.asarray(getattr(field, k)) for k in SDFField._fields}
 
-    def write(tmp):
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-
-    write_with(path, write)  # atomic: racing workers each write a whole file
-    return field
+    key = (geometry_hash(obj.mesh), [geometry_hash(q) for q in obj.parts], field_nodes)
+    arrays = stored_arrays(obj.name, key, compute, folder=fields_dir)
+    return SDFField(*(jnp.asarray(arrays[k], jnp.float32) for k in SDFField._fields))
 
 
 @functools.lru_cache(maxsize=16)
@@ -157,13 +139,12 @@ _FIELDS = ("action", "epsilon", "force_closure", "feasible", "num_active", "cont
 
 @functools.lru_cache(maxsize=1)
 def _hand_model():
-    """(hand model, its contact points). Built eagerly (about a hundred small JAX programs: seconds) before a
-    stage is traced (``_stage``), never inside a trace; a worker that finds every stage exported skips it."""
+    """(hand model, its contact points: ``robots.inspire_hand_points``, read back from the artefact cache or
+    made eagerly). Called before a stage is traced (``_stage``), never inside a trace; a worker that finds
+    every stage exported skips it."""
     from edgs_jax import robots
-    from edgs_kernels.hand_points import hand_points
 
-    hand = robots.inspire_hand()
-    return hand, hand_points(hand)
+    return robots.inspire_hand(), robots.inspire_hand_points()
 
 
 class Traced(NamedTuple):
