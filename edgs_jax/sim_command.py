@@ -77,7 +77,8 @@ def main(args, reporter) -> int:
             audio = str(path)
         result = run_request(text=args.text, audio=audio, robot=robot, vocabulary="perceived",
                              target=target, mu=args.mu, material=args.material, config=config, seed=args.seed,
-                             verify=args.verify, verify_world=args.verify_world, execute=True, record_sim=bool(outputs["rrd"]), progress=reporter)
+                             verify=args.verify, verify_world=args.verify_world, execute=True,
+                             record_sim=bool(outputs["rrd"]), progress=reporter)
         extra = {"scene": scene_to_json(scene, result.target, base=Path(args.scene).resolve().parent),
                  "sensor": sensor}
         return finish(args, reporter, "sim", result, outputs, extra, robot, robot.T_world_base)

@@ -102,9 +102,14 @@ class Journal:
     def finish(self, path: str | None, result: dict) -> None:
         """The result JSON written atomically; the partial file removed."""
         if path:
-            write_atomic(path, json.dumps(_finite(result), indent=2, default=str, allow_nan=False))
+            write_result(path, result)
             if self.path and self.path.exists():
                 self.path.unlink()
+
+
+def write_result(path, result: dict) -> None:
+    """An experiment's result JSON, written atomically; a figure not measured (NaN, inf) is null."""
+    write_atomic(path, json.dumps(_finite(result), indent=2, default=str, allow_nan=False))
 
 
 def _finite(value):

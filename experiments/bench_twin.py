@@ -20,7 +20,6 @@ import argparse
 import json
 import os
 import time
-from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -35,6 +34,7 @@ from edgs_jax.scene import settle_scene  # noqa: E402
 from edgs_jax.verify.perceived import perceived_scene  # noqa: E402
 from edgs_jax.verify.perceived_api import PerceivedTwin, TwinConfig  # noqa: E402
 from edgs_jax.verify.perceived_protocol import LiftCause  # noqa: E402
+from experiments._journal import write_result  # noqa: E402
 from experiments._trials import QUORUM, TWINS  # noqa: E402
 from experiments.twin_agreement import MIN_TUNING_SEED, PAPER_OBJECTS, scenes  # noqa: E402
 
@@ -114,7 +114,7 @@ def main(argv=None) -> dict:
     result = dict(experiment="bench_twin", seed=args.seed, twins=args.twins, quorum=args.quorum, nthread=args.nthread,
                   load=os.getloadavg()[0], total=total, same_first_pass=same_first, batches=rows)
     if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=1))
+        write_result(args.json, result)
     return result
 
 

@@ -36,6 +36,7 @@ summarises the scenes of several runs (several tuning seeds) as one.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
@@ -58,6 +59,7 @@ from edgs_jax.twin import LiftTwin  # noqa: E402
 from edgs_jax.verify.perceived import oracle_scene, perceived_scene  # noqa: E402
 from edgs_jax.verify.perceived_api import PerceivedTwin, TwinConfig  # noqa: E402
 from edgs_jax.verify.perceived_hold import hold_scores  # noqa: E402
+from experiments._journal import Journal, write_result  # noqa: E402
 from experiments._stats import wilson  # noqa: E402
 from experiments._trials import QUORUM, TWINS  # noqa: E402
 
@@ -248,8 +250,10 @@ def merge(paths: list[str], out: str | None) -> dict:
     runs, records = [], []
     for path in paths:
         text = Path(path).read_text()
-        if path.endswith(".partial"):
+        if path.endswith(".partial"):  # the journal: its header line, then one scene a line
             recs = [json.loads(line) for line in text.splitlines() if line.strip()]
+            header = recs.pop(0)["header"] if recs and "header" in recs[0] else {}
+            recs = [dict(r, tuning_seed=header["seed"]) if "seed" in header else r for r in recs]
             runs.append(dict(path=Path(path).name, scenes=len(recs), partial=True))
         else:
             run = json.loads(text)
@@ -261,7 +265,7 @@ def merge(paths: list[str], out: str | None) -> dict:
     print(table(summary))
     result = dict(experiment="twin_agreement", merged=runs, summary=summary, scenes=records)
     if out:
-        Path(out).write_text(json.dumps(result, indent=1))
+        write_result(out, result)
     return result
 
 
@@ -287,34 +291,26 @@ def main(argv=None) -> dict:
     todo = list(scenes(args.seed, 1 if args.quick else args.poses))
     if args.quick:
         todo = todo[:2]
-    partial = Path(args.json + ".partial") if args.json else None
-    records = []
-    if partial and partial.exists():
-        records = [json.loads(line) for line in partial.read_text().splitlines() if line.strip()]
-    done = {r["key"] for r in records}
+    header = dict(experiment="twin_agreement", seed=args.seed, poses=args.poses, twins=twins, quick=args.quick,
+                  planner_candidates=args.candidates, config=config.to_json())
+    run = hashlib.sha256(json.dumps(header, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    journal = Journal(args.json, header, {seed: run for *_, seed in todo})  # resumes PATH.partial of this run only
     start = time.perf_counter()
     for i, (key, name, scene, seed) in enumerate(todo, 1):
-        if key in done:
+        if journal.done(key, seed):
             continue
-        rec = run_scene(key, name, scene, seed, twins, config)
-        records.append(rec)
-        if partial:
-            partial.parent.mkdir(parents=True, exist_ok=True)
-            with partial.open("a") as f:
-                f.write(json.dumps(rec) + "\n")
+        rec = journal.add(run_scene(key, name, scene, seed, twins, config))
         n_ok = sum(c["true"] for c in rec["candidates"])
         print(f"  [{i:2d}/{len(todo)}] {key:22s} {len(rec['candidates']):2d} candidates, {n_ok:2d} held "
               f"({rec['wall_s']:.0f} s, {(time.perf_counter() - start) / 60:.1f} min){' ' + rec['error'] if 'error' in rec else ''}",
               file=sys.stderr, flush=True)
+    records = journal.records
     summary = summarise(records)
     print(table(summary))
     result = dict(experiment="twin_agreement", seed=args.seed, poses=args.poses, twins=twins, quick=args.quick,
                   planner_candidates=args.candidates,
                   summary=summary, scenes=records)
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=1))
-        if partial and partial.exists():
-            partial.unlink()
+    journal.finish(args.json, result)
     return result
 
 

@@ -164,3 +164,37 @@ def test_a_damaged_line_is_refused_and_a_garbled_last_line_dropped(tmp_path, cap
     partial.write_text("".join(lines[1:]))
     with pytest.raises(InputError, match="no run header"):
         Journal(str(out), header, {SEED: "run4"})
+
+
+def _agreement_scene(calls, interrupt_at=None):
+    """A scripted ``twin_agreement.run_scene``: one executed candidate a scene, held in 3 of 4 twins."""
+
+    def run_scene(key, name, scene, seed, twins, config):
+        calls.append(key)
+        if len(calls) == interrupt_at:
+            raise KeyboardInterrupt
+        cand = dict(epsilon=0.05, force_closure=True, true=True, margin=2.0, twin=[True, True, True, False],
+                    pull=False, oracle=True)
+        return dict(key=key, object=name, seed=seed, candidates=[cand], wall_s=0.0)
+
+    return run_scene
+
+
+def test_twin_agreement_resumes_its_scenes_and_refuses_another_runs_journal(tmp_path, monkeypatch):
+    from experiments import twin_agreement as G
+
+    out = tmp_path / "agree.json"
+    argv = ["--quick", "--json", str(out)]
+    calls = []
+    monkeypatch.setattr(G, "run_scene", _agreement_scene(calls, interrupt_at=2))
+    with pytest.raises(KeyboardInterrupt):
+        G.main(argv)
+    first = list(calls)
+    with pytest.raises(InputError, match="planner_candidates"):  # another run's journal is not resumed
+        G.main(argv + ["--candidates", "256"])
+    calls = []
+    monkeypatch.setattr(G, "run_scene", _agreement_scene(calls))
+    result = G.main(argv)
+    assert calls == first[1:]  # only the scene that had not finished
+    assert sorted(r["key"] for r in result["scenes"]) == sorted(first) and result["summary"]["candidates"] == 2
+    assert json.loads(out.read_text())["summary"]["candidates"] == 2 and not (tmp_path / "agree.json.partial").exists()

@@ -216,10 +216,10 @@ class PerceivedTwin:
         cfg, (q_current, T_world_base) = self.config, self.arm
         _, q_grasp, ok = (np.asarray(x) for x in grasp_joints_fn(float(cfg.lift.pregrasp_distance))(
             np.asarray(A, np.float32), np.asarray(q_current, np.float32), np.asarray(T_world_base, np.float32)))
-        carry, carried = carry_offsets(q_grasp.astype(np.float64), T_world_base, cfg.lift, cfg.physics.timestep)
-        run = np.flatnonzero(ok.astype(bool) & carried)
+        carry, reachable = carry_offsets(q_grasp.astype(np.float64), T_world_base, cfg.lift, cfg.physics.timestep)
+        run = np.flatnonzero(ok.astype(bool) & reachable)
         K = cfg.twins
-        held, rise, moved = np.zeros((len(A), K), bool), np.full((len(A), K), np.nan), np.full((len(A), K), np.nan)
+        held, rise, carried = np.zeros((len(A), K), bool), np.full((len(A), K), np.nan), np.full((len(A), K), np.nan)
         cause = np.full((len(A), K), LiftCause.UNREACHABLE, np.int8)
         cause[run] = LiftCause.NOT_RUN
         for rows in np.split(run, np.arange(cfg.chunk, len(run), cfg.chunk)) if cfg.chunk else [run]:
@@ -229,21 +229,23 @@ class PerceivedTwin:
             ok_run, why = verdict(obs["collided"], obs["touching_closed"], obs["rise"], obs["carried"],
                                   obs["touching_end"], cfg.lift)
             held[rows], cause[rows] = ok_run.reshape(-1, K), why.reshape(-1, K)
-            rise[rows], moved[rows] = obs["rise"].reshape(-1, K), obs["carried"].reshape(-1, K)
+            rise[rows], carried[rows] = obs["rise"].reshape(-1, K), obs["carried"].reshape(-1, K)
             if cfg.chunk and (held[rows].sum(axis=1) >= cfg.quorum).any():
                 break
-        return held, cause, rise, moved
+        return held, cause, rise, carried
 
 
 def _check_arm(arm) -> tuple[np.ndarray, np.ndarray]:
-    """(q (6,), T (4, 4)) float64 of an ``arm`` pair, or a clear error."""
+    """(q (6,), T (4, 4)) float64 of an ``arm`` pair, checked as the planner checks them (joints within the
+    UR5's limits, a rigid base pose), or a clear error."""
+    from edgs_jax.perception.camera import check_pose
+    from edgs_jax.planner.checks import check_joints
+
     try:
-        q, T = (np.asarray(a, dtype=np.float64) for a in arm)
+        q, T = arm
     except (TypeError, ValueError) as exc:
         raise InputError(f"arm must be a pair (q_current (6,), T_world_base (4, 4)), got {arm!r}") from exc
-    if q.shape != (6,) or T.shape != (4, 4) or not (np.all(np.isfinite(q)) and np.all(np.isfinite(T))):
-        raise InputError(f"arm must be finite (q_current (6,), T_world_base (4, 4)), got shapes {q.shape}, {T.shape}")
-    return q, T
+    return check_joints(q, "arm's q_current"), check_pose(T, "arm's T_world_base")
 
 
 class PerceivedVerifier:
