@@ -240,14 +240,14 @@ def fields_dir():
 
 @functools.lru_cache(maxsize=1)
 def _code_hash() -> str:
-    """Hash of the code the stages and fields come from (kernels, this module, the hand model, the field builder)."""
+    """Hash of the code the stages are traced from (kernels, this module, the hand model)."""
     from pathlib import Path
 
     import edgs_kernels
 
     root = Path(__file__).resolve().parents[1]  # edgs_jax/
     files = sorted(Path(edgs_kernels.__file__).parent.glob("*.py")) + sorted((root / "models").glob("*.xml"))
-    files += [Path(__file__), root / "robots.py", root / "objects" / "sdf.py", *sorted((root / "planner").glob("*.py"))]
+    files += [Path(__file__), root / "robots.py", *sorted((root / "planner").glob("*.py"))]
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode())
