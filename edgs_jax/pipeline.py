@@ -538,11 +538,10 @@ def _plan_stage(result, stages, robot, target, q_current, T_world_base, config, 
         result.target = scene_target(robot, result.truth, result.mask) if target is None else int(target)
     verifier, path_check = given
     if perceived:
+        from edgs_jax.planner.plan import planned_arm
         from edgs_jax.verify.perceived_api import PerceivedVerifier
 
         material = result.material or getattr(result.enrichment, "material", None)  # RERE's class: the density
-        from edgs_jax.planner.plan import planned_arm
-
         arm = planned_arm(T_world_base, q_current)[::-1]  # the arm the planner plans from (its home without a robot)
         result.verification = verifier = PerceivedVerifier(result.observation, result.mask, material, result.mu,
                                                            verify, config.field_nodes, arm=arm)
